@@ -125,6 +125,16 @@ def test_coriolis_transpose_and_terms(case, fns):
     single = jax.jit(D.dynamics_terms)(r, q[0], qd[0])
     for a, b in zip(single, (M[0], CTqd[0], g[0], J[0])):
         assert _rel(a, b) < 1e-12
+    # a constant robot (closed over) takes the scalar closed form with its single-call
+    # barriers; with flange_pose=True it also returns the flange pose (pinocchio's oMf)
+    one = jax.jit(lambda a, b: D.dynamics_terms(r, a, b, flange_pose=True))
+    for s in range(3):
+        got = one(q[s], qd[s])
+        ref = (case["ref"]["M"][s], CTqd_ref[s], case["ref"]["g"][s], case["ref"]["jacs"][s, 6],
+               case["ref"]["frames"][s, 6])
+        assert len(got) == 5
+        for a, b in zip(got, ref):
+            assert _rel(a, b) < TOL
 
 
 def test_identities(case, fns):

@@ -248,7 +248,7 @@ def forward_dynamics(robot: Robot, q, qd, tau, tau_ext=None, friction: bool = Tr
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), rhs)
 
 
-def dynamics_terms(robot: Robot, q, qd):
+def dynamics_terms(robot: Robot, q, qd, *, flange_pose: bool = False):
     """What one residual step needs: ``M``, ``C^T qd``, ``g`` and the flange Jacobian.
 
     Same results as :func:`mass_matrix`, :func:`coriolis_transpose_qd`, :func:`gravity` and
@@ -258,31 +258,41 @@ def dynamics_terms(robot: Robot, q, qd):
     batches. For a constant robot a single call uses the same closed form (lowest latency);
     for a traced robot it uses the vectorised functions above; derivatives always use them.
 
+    Args:
+      flange_pose: also return the flange pose (4, 4) (same as
+        :func:`~urhrc.model.kinematics.flange_pose`), from the same forward kinematics: a
+        step that needs both saves a second kinematic chain.
+
     Returns:
-      ``(M (n, n), C^T qd (n,), g (n,), J_flange (6, n))``.
+      ``(M (n, n), C^T qd (n,), g (n,), J_flange (6, n))``, then ``T_flange (4, 4)`` if asked.
     """
     q = _check_q(robot, q)
     qd = _check_q(robot, qd, "qd")
     if not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(robot)):
         # A constant robot is closed over, so XLA folds its numbers into the kernels (passing it
         # as an operand of the custom_vmap primitive made a single call ~3x slower).
-        return _closed_terms(robot)(q, qd)
-    return _dynamics_terms_ad(robot, q, qd)
+        return _closed_terms(robot, flange_pose)(q, qd)
+    out = _dynamics_terms_ad(robot, q, qd)
+    if flange_pose:
+        from .kinematics import flange_pose as _fp
+        out = tuple(out) + (_fp(robot, q),)
+    return out
 
 
-def _closed_terms(robot):
+def _closed_terms(robot, pose=False):
     """``(q, qd) -> terms`` for a constant robot: scalar closed form unbatched and batched."""
+    k = 5 if pose else 4
 
     @jax.custom_batching.custom_vmap
     def core(q, qd):
-        return _terms_tuple(robot, q, qd, False)
+        return _terms_tuple(robot, q, qd, False, pose)
 
     @core.def_vmap
     def _core_vmap(axis_size, in_batched, q, qd):
         qb, qdb = in_batched
         q = q if qb else jnp.broadcast_to(q, (axis_size,) + q.shape)
         qd = qd if qdb else jnp.broadcast_to(qd, (axis_size,) + qd.shape)
-        return _terms_tuple(robot, q, qd, True), (True,) * 4
+        return _terms_tuple(robot, q, qd, True, pose), (True,) * k
 
     @jax.custom_jvp
     def ad(q, qd):
@@ -291,20 +301,22 @@ def _closed_terms(robot):
     @ad.defjvp
     def _ad_jvp(primals, tangents):
         # custom_vmap is not differentiable: differentiate the vectorised reference instead.
-        return jax.jvp(lambda a, b: _terms_reference(robot, a, b), primals, tangents)
+        return jax.jvp(lambda a, b: _terms_reference(robot, a, b, pose), primals, tangents)
 
     return ad
 
 
-def _terms_tuple(robot, q, qd, materialize):
-    o = _fast_terms(robot, q, qd, materialize=materialize)
-    return o["M"], o["c"], o["g"], o["J"]
+def _terms_tuple(robot, q, qd, materialize, pose=False):
+    o = _fast_terms(robot, q, qd, materialize=materialize,
+                    want=("M", "c", "g", "J", "T") if pose else ("M", "c", "g", "J"))
+    return (o["M"], o["c"], o["g"], o["J"]) + ((o["T"],) if pose else ())
 
 
-def _terms_reference(robot, q, qd):
-    from .kinematics import jacobian
-    return (mass_matrix(robot, q), coriolis_transpose_qd(robot, q, qd), gravity(robot, q),
-            jacobian(robot, q, "flange"))
+def _terms_reference(robot, q, qd, pose=False):
+    from .kinematics import flange_pose, jacobian
+    out = (mass_matrix(robot, q), coriolis_transpose_qd(robot, q, qd), gravity(robot, q),
+           jacobian(robot, q, "flange"))
+    return out + ((flange_pose(robot, q),) if pose else ())
 
 
 @jax.custom_batching.custom_vmap
@@ -487,15 +499,19 @@ def _fast_terms(robot: Robot, q, qd=None, pi=None, want=("M", "c", "g", "J"), ma
     """Closed-form ``M``, ``C^T qd``, ``g`` and the flange Jacobian (see the block comment).
 
     ``q``, ``qd`` may carry leading batch axes (..., n); outputs then carry them too.
-    ``materialize`` inserts :func:`_barrier` between stages (fast for large batches, slower for
-    a single evaluation, where every barrier is one more kernel launch).
+    ``materialize`` inserts :func:`_barrier` between all stages (fast for large batches). A
+    single evaluation gets three barriers only (after the kinematics, the composite inertias
+    and the link velocities/momenta): each is one more kernel, and these three are where
+    XLA's per-element re-computation cost most (one jitted call: 28.6 -> 15.7 us p50 on one
+    core of the development machine; more or wider barriers were slower).
     """
     n = robot.n
     dt = q.dtype
     bar = _barrier if materialize else (lambda x: x)
+    stage = (lambda x: x) if materialize else (lambda x: _barrier(x, chunk=8))
     pi = link_params(robot).astype(dt) if pi is None else jnp.asarray(pi, dt)
     qdv = None if qd is None else jnp.moveaxis(qd, -1, 0)
-    Rs, ps = _fast_kinematics(robot, q, bar)
+    Rs, ps = stage(_fast_kinematics(robot, q, bar))
     z = [tuple(Rs[j][r][2] for r in range(3)) for j in range(n)]
     o = [ps[j] for j in range(n)]
     S = [(z[j], _v_cross(o[j], z[j])) for j in range(n)]
@@ -509,7 +525,7 @@ def _fast_terms(robot: Robot, q, qd=None, pi=None, want=("M", "c", "g", "J"), ma
         for i in range(n - 2, -1, -1):
             acc = _i_add(links[i], acc)
             comp[i] = acc
-        comp = bar(comp)
+        comp = stage(bar(comp))
     if "M" in want:
         arm = jnp.asarray(robot.armature, dt)
         Mrows = [[None] * n for _ in range(n)]
@@ -537,6 +553,7 @@ def _fast_terms(robot: Robot, q, qd=None, pi=None, want=("M", "c", "g", "J"), ma
             Vv = _v_add(Vv, _v_scale(qdv[j], S[j][1]))
             Vw, Vv = bar((Vw, Vv))
             mom.append(_i_apply(links[j], Vw, Vv))
+        Vprev, mom = stage((Vprev, mom))
         Lacc, Pacc = mom[-1]
         c = [None] * n
         for j in range(n - 1, -1, -1):
@@ -548,9 +565,15 @@ def _fast_terms(robot: Robot, q, qd=None, pi=None, want=("M", "c", "g", "J"), ma
             xv = _v_add(_v_cross(w1, v2), _v_cross(v1, w2))
             c[j] = _v_dot(xw, Lacc) + _v_dot(xv, Pacc)
         out["c"] = _stack_last(c, q.shape[:-1])
-    if "J" in want:
+    if "J" in want or "T" in want:
         F = jnp.asarray(robot.flange, dt)
         pf = _v_add(ps[n], _m_vec(Rs[n], (F[0, 3], F[1, 3], F[2, 3])))
+    if "T" in want:
+        Rf = _m_mul(Rs[n], tuple(tuple(F[r, c] for c in range(3)) for r in range(3)))
+        zero, one = jnp.zeros(q.shape[:-1], dt), jnp.ones(q.shape[:-1], dt)
+        rows = [_stack_last(list(Rf[r]) + [pf[r]], q.shape[:-1]) for r in range(3)]
+        out["T"] = jnp.stack(rows + [jnp.stack([zero, zero, zero, one], -1)], -2)
+    if "J" in want:
         cols = [(_v_cross(z[j], _v_sub(pf, o[j])), z[j]) for j in range(n)]
         rows = ([_stack_last([cols[j][0][r] for j in range(n)], q.shape[:-1]) for r in range(3)]
                 + [_stack_last([cols[j][1][r] for j in range(n)], q.shape[:-1]) for r in range(3)])
