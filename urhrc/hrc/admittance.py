@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from .detection import safe_norm
+from ..model.small import mm, mv
 
 
 class AdmittanceParams(NamedTuple):
@@ -87,12 +88,12 @@ def _inv3_sym(A):
 
 def damped_pinv(J, w0, lam_max):
     """Damped pseudoinverse (n, 3) of J (3, n) and the manipulability ``w`` [m^3] (module docstring)."""
-    JJt = J @ J.T
+    JJt = mm(J, J.T)
     det = _det3(JJt)
     w = jnp.sqrt(jnp.maximum(det, 0.0) + 1e-30)
     lam2 = jnp.where(w < w0, (lam_max * (1.0 - w / w0)) ** 2, 0.0)
     A = JJt + lam2 * jnp.eye(3, dtype=J.dtype)
-    return J.T @ _inv3_sym(A), w
+    return mm(J.T, _inv3_sym(A)), w
 
 
 def deadzone_residual(r, r_th, mode: str = "hard", temperature=1.0):
@@ -159,9 +160,9 @@ def admittance_command(q, p, Jp, r, qd_prev, dt, robot, params: AdmittanceParams
     dt_ = q.dtype
     Jpinv, w = damped_pinv(Jp, params.w0, params.lam_max)
     r_used = deadzone_residual(r, params.r_th, deadzone, params.dz_temperature)
-    qd_task = Jpinv @ (params.kp * (params.p_d - p))                       # eq. (5), first term
+    qd_task = mv(Jpinv, params.kp * (params.p_d - p))                      # eq. (5), first term
     z = params.kr * r_used
-    qd_null = z - Jpinv @ (Jp @ z)                                         # eq. (5), (I - J^# J) K_r r
+    qd_null = z - mv(Jpinv, mv(Jp, z))                                     # eq. (5), (I - J^# J) K_r r
     qd = qd_task + qd_null
     qd = limit_positions(qd, q, jnp.asarray(robot.q_min, dt_), jnp.asarray(robot.q_max, dt_), dt)
     qd, s = uniform_scale(qd, qd_prev, jnp.asarray(robot.qd_max, dt_), jnp.asarray(robot.qdd_max, dt_), dt)

@@ -24,6 +24,8 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from ..model.small import mtv, mv
+
 
 class FTCalibration(NamedTuple):
     """F/T calibration (a pytree; every leaf may be traced).
@@ -60,8 +62,8 @@ def tool_wrench(robot, R_sensor, cal: FTCalibration):
     dt = R_sensor.dtype
     S = jnp.asarray(robot.sensor, dt)
     # tool COM in the sensor frame: S^-1 c_flange
-    c_s = S[:3, :3].T @ (jnp.asarray(cal.tool_com, dt) - S[:3, 3])
-    f = R_sensor.T @ (jnp.asarray(cal.tool_mass, dt) * jnp.asarray(robot.gravity, dt))
+    c_s = mtv(S[:3, :3], jnp.asarray(cal.tool_com, dt) - S[:3, 3])
+    f = mtv(R_sensor, jnp.asarray(cal.tool_mass, dt) * jnp.asarray(robot.gravity, dt))
     return jnp.concatenate([f, jnp.cross(c_s, f)])
 
 
@@ -78,7 +80,7 @@ def compensate(raw, robot, R_sensor, cal: FTCalibration, bias=None):
 
 def to_base(w_sensor, R_sensor):
     """Rotate a sensor-frame wrench (6,) into base axes (same reference point, the sensor origin)."""
-    return jnp.concatenate([R_sensor @ w_sensor[:3], R_sensor @ w_sensor[3:]])
+    return jnp.concatenate([mv(R_sensor, w_sensor[:3]), mv(R_sensor, w_sensor[3:])])
 
 
 def tare(raw_samples, robot, R_sensor, cal: FTCalibration):
@@ -102,7 +104,7 @@ def sensor_jacobian(J_flange, T_flange, robot):
     """
     dt = J_flange.dtype
     S = jnp.asarray(robot.sensor, dt)
-    d = T_flange[:3, :3] @ S[:3, 3]               # p_s - p_f, base axes [m]
+    d = mv(T_flange[:3, :3], S[:3, 3])            # p_s - p_f, base axes [m]
     Jo = J_flange[3:]
     Jp = J_flange[:3] - jnp.cross(d[:, None], Jo, axis=0)
     return jnp.concatenate([Jp, Jo], 0)

@@ -30,12 +30,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model.dynamics import dynamics_terms, friction_torque
-from ..model.kinematics import flange_pose
 from . import ft as ftm
 from .admittance import Admittance, AdmittanceParams, admittance_command
 from .detection import (DetectionParams, DetectionState, Detector, contact_detector, detection_init,
                         detection_update, safe_norm)
 from .residual import ResidualObserver, ResidualParams, ResidualState, residual_beta, residual_recursion
+from ..model.small import mm, mtv, mv
 
 # Reason codes of info["reason"] (int32).
 OK, NONFINITE, STALE, TOO_OLD, WRENCH_MISSING, GAP = 0, 1, 2, 3, 4, 5
@@ -142,9 +142,8 @@ def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector 
     deadzone = ctrl.deadzone
 
     def _kin(q, qd):
-        M, ctq, g, Jf = dynamics_terms(robot, q, qd)
-        Tf = flange_pose(robot, q)
-        Ts_R = Tf[:3, :3] @ jnp.asarray(robot.sensor, q.dtype)[:3, :3]
+        M, ctq, g, Jf, Tf = dynamics_terms(robot, q, qd, flange_pose=True)
+        Ts_R = mm(Tf[:3, :3], jnp.asarray(robot.sensor, q.dtype)[:3, :3])
         Js = ftm.sensor_jacobian(Jf, Tf, robot)
         return M, ctq, g, Jf, Tf, Ts_R, Js
 
@@ -188,10 +187,10 @@ def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector 
         # F/T: remove bias and tool weight, rotate to base axes, tau_e = J_s^T F_e (eq. (2))
         w_s = ftm.compensate(w_raw, robot, Rs, params.ft, bias=state.ft_bias)
         f_e = ftm.to_base(w_s, Rs)
-        tau_e = Js.T @ f_e
+        tau_e = mtv(Js, f_e)
         # residual, eq. (3) with tau = K i (eq. (6))
         tau = jnp.asarray(robot.drive_gain, dtype) * cur
-        p_mom = M @ qd
+        p_mom = mv(M, qd)
         beta = residual_beta(ctq, g, friction_torque(robot, qd), tau, tau_e)
         r_new = residual_recursion(state.residual.r, state.residual.p, p_mom, beta, dts,
                                    jnp.asarray(params.residual.gain, dtype), method)
