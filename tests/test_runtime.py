@@ -346,3 +346,39 @@ def test_killed_process_leaves_a_loadable_log(sim_step, tmp_path):
     ds = io.load(log)
     rows = ds.n_samples - 1                  # row 0: the start sample
     assert last - 3 <= rows <= last + 1, (rows, last)
+
+
+def test_safety_cycle_matches_the_separate_checks():
+    """The one-pass ``Safety.cycle`` gives what check_state, check_command, clamp and ok give."""
+    import urhrc
+    s = Safety.from_robot(urhrc.ur10())
+    rng = np.random.default_rng(3)
+    dt = 0.002
+    seen = set()
+    for k in range(3000):
+        prev = rng.uniform(-1, 1, 6) * s.qd_max
+        raw = prev + rng.normal(0, 1, 6) * s.qdd_max * dt * rng.choice([0.2, 1.0, 5.0])
+        if k % 7 == 0:
+            raw[rng.integers(6)] = rng.choice([np.nan, np.inf, 10.0])
+        q = rng.uniform(-1, 1, 6) * s.q_max * rng.choice([0.5, 0.999, 1.0])
+        if k % 11 == 0:
+            q[rng.integers(6)] = np.nan
+        want = s.check_state(q) or s.check_command(raw, prev, dt)
+        cmd_ref = s.clamp(raw, prev, q, dt)
+        reason, cmd, ok = s.cycle(raw, prev, q, dt)
+        seen.add(reason)
+        assert reason == want, (k, reason, want)
+        np.testing.assert_allclose(cmd, cmd_ref, rtol=0, atol=1e-15)
+        assert ok == s.ok(cmd_ref, prev, dt)
+    assert seen == {sf.OK, sf.JOINT_LIMIT, sf.CMD_VELOCITY, sf.CMD_ACCEL}
+
+
+def test_low_latency_jax_reports_when_too_late():
+    """In this process JAX has computed already: the switch must say it cannot take effect."""
+    from urhrc.runtime import low_latency_jax
+    jnp.ones(2).block_until_ready()
+    if not jax.config.read("jax_cpu_enable_async_dispatch"):
+        pytest.skip("async dispatch already off in this process")
+    with pytest.warns(UserWarning, match="takes effect only in a new process"):
+        assert low_latency_jax() is False
+    jax.config.update("jax_cpu_enable_async_dispatch", True)

@@ -60,6 +60,8 @@ def run_parser(p=None):
 
 def main_run(argv=None) -> int:
     args = run_parser().parse_args(argv)
+    from .loop import low_latency_jax
+    low_latency_jax()
     _x64()
     from .backends import make_backend
     from .export import StepFileError, export_step, load_step, read_header

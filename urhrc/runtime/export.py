@@ -302,9 +302,10 @@ class CompiledStep:
     def unpack(self, out) -> dict:
         """The flat (O,) output as a dict of numpy arrays (``qd_cmd``, ``r``, ``contact``, ...)."""
         out = np.asarray(out)
-        d = {k: out[a:b] if b - a > 1 else out[a] for k, (a, b) in self.layout["out"].items()}
+        vals = out.tolist()                 # scalars as Python numbers, vectors as views of ``out``
+        d = {k: out[a:b] if b - a > 1 else vals[a] for k, (a, b) in self.layout["out"].items()}
         for k in ("contact", "moving", "valid"):
-            d[k] = bool(d[k] > 0.5)
+            d[k] = d[k] > 0.5
         d["link"], d["reason"] = int(d["link"]), int(d["reason"])
         return d
 

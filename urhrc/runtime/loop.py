@@ -5,10 +5,15 @@
 or, from your own control process, one call per cycle:
 >>> loop.start(first_measurement)              # initialise the step (tare, q0)
 >>> res = loop.tick(measurement)               # -> TickResult(cmd, info, reason, stopped)
+
+For the lowest latency call :func:`low_latency_jax` before JAX's first computation (``urhrc
+run`` does): each cycle reads the step's result at once, so asynchronous dispatch on the CPU
+only adds a thread hand-off (about 7 us a call on the development machine).
 """
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,6 +21,28 @@ import numpy as np
 from . import safety as sf
 from .export import CompiledStep, StepFileError
 from .log import SessionLog
+
+
+def low_latency_jax() -> bool:
+    """Run JAX's CPU computations inline, without asynchronous dispatch (a control loop reads
+    every result at once). Takes effect only before JAX's first computation in the process
+    (the CPU client reads it when it is created); returns whether it is in effect, and warns
+    when it was called too late."""
+    import jax
+    if not jax.config.read("jax_cpu_enable_async_dispatch"):
+        return True
+    try:
+        from jax._src import xla_bridge as xb
+        started = bool(getattr(xb, "_backends", {}))
+    except ImportError:      # private module moved: assume the client may exist already
+        started = True
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
+    if started:
+        warnings.warn("low_latency_jax() was called after JAX's first computation: it takes effect "
+                      "only in a new process (call it before any JAX computation)",
+                      stacklevel=2)
+        return False
+    return True
 
 
 @dataclass
@@ -139,18 +166,17 @@ class Loop:
             reason = sf.PROTECTIVE_STOP
         if reason == sf.OK and step_reason != 0:
             reason = step_reason
+        s_reason, clamped, ok = self.safety.cycle(raw, self.prev, meas.q, self.dt)
         if reason == sf.OK:
-            reason = self.safety.check_state(meas.q)
-        if reason == sf.OK:
-            reason = self.safety.check_command(raw, self.prev, self.dt)
+            reason = s_reason
         if reason != sf.OK:
             self.stop(reason)
         if self.stopped:
             cmd = sf.stop_ramp(self.prev, self.safety.qdd_max, self.dt)
             reason = reason if reason != sf.OK else sf.STOPPED
         else:
-            cmd = self.safety.clamp(raw, self.prev, np.asarray(meas.q, float), self.dt)
-        assert self.safety.ok(cmd, self.prev, self.dt), "internal: clamped command outside the limits"
+            cmd = clamped
+            assert ok, "internal: clamped command outside the limits"
         self.prev = cmd
         self.cycles += 1
         us = 1e6 * (self.clock() - t0)
