@@ -12,7 +12,8 @@ position (held), the joints (still while polishing, moving when pushed), the F/T
 the residuals (zero while polishing, up when the body is pushed).
 
 Run: ``python examples/polishing_session.py --out out/fig14.png`` (CPU, well under 2 min).
-The plant is the test harness ``tests/hrc_harness.py`` (MuJoCo C).
+The plant is the sim backend's MuJoCo C UR10 (``urhrc.runtime.simbackend``), the one ``urhrc
+run`` drives; here the step runs in-process (``jax.jit(step.update)``), not exported.
 """
 from __future__ import annotations
 
@@ -31,10 +32,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from hrc_harness import PAPER_PD, Fig14, Harness, ik_position, rotation_angle, simulate  # noqa: E402
+from urhrc.runtime.simbackend import PAPER_PD, Fig14, Harness, ik_position, rotation_angle, simulate  # noqa: E402
 from urhrc.hrc import admittance, ft_calibration, hrc_step, residual_observer  # noqa: E402
 from urhrc.model.kinematics import flange_pose  # noqa: E402
 

@@ -15,7 +15,6 @@
 Units: m, rad, s, N, N m, A.
 """
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -25,7 +24,7 @@ from urhrc.model.kinematics import frame_poses
 # The MuJoCo C plant with the stiff UR-like servo lives in the library (the runtime's sim backend).
 from urhrc.runtime.simbackend import (PAPER_PD, PUSH_POINT, SEED_Q, TOOL_POINT, Contact, Fig14,  # noqa: F401
                                       Harness, contact_torque, ik_position, plant_robot, rotation_angle,
-                                      smooth_window)
+                                      simulate, smooth_window)
 
 
 
@@ -48,27 +47,3 @@ def jax_plant_measurement(robot, q, qd, p_prev, t, dt, tau_c):
 
 def frame_origin(robot, q, i):
     return np.asarray(frame_poses(robot, jnp.asarray(q))[i, :3, 3])
-
-
-def simulate(h: Harness, update, state, T, contacts_fn=lambda t, h: [], log_info=("r", "contact", "link",
-             "f_e", "p", "reason", "moving")):
-    """Closed loop for ``T`` [s]: plant ``h`` (already reset), jitted ``update``; returns a dict of arrays."""
-    n = int(round(T / h.dt))
-    meas = h.step(np.zeros(6))
-    cmd = np.zeros(6)
-    logs = {k: [] for k in ("t", "q", "p_true", "R_true", "cmd", "tau_c", "f_true") + tuple(log_info)}
-    for _ in range(n):
-        state, cmd_j, info = update(state, meas)
-        cmd, sel = jax.device_get((cmd_j, {k: info[k] for k in log_info}))
-        cs = contacts_fn(h.t, h)
-        tau_c = sum((contact_torque(h, c) for c in cs if c.link > 0), np.zeros(6))
-        f_true = sum((c.force for c in cs if c.link == 0), np.zeros(3))
-        meas = h.step(cmd, cs)
-        p, R = h.flange()
-        logs["t"].append(h.t); logs["q"].append(h.q); logs["p_true"].append(p); logs["R_true"].append(R)
-        logs["cmd"].append(cmd); logs["tau_c"].append(tau_c); logs["f_true"].append(f_true)
-        for k in log_info:
-            logs[k].append(sel[k])
-    return {k: np.asarray(v) for k, v in logs.items()}, state
-
-

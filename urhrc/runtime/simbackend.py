@@ -404,3 +404,38 @@ def np_sensor_rotation(robot, q):
         T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
     T = T @ np.asarray(robot.flange, float) @ np.asarray(robot.sensor, float)
     return T[:3, :3]
+
+
+def simulate(h: Harness, update, state, T, contacts_fn=lambda t, h: [],
+             log_info=("r", "contact", "link", "f_e", "p", "reason", "moving")):
+    """Closed loop of an in-process step against the plant, for ``T`` [s].
+
+    Args:
+      h: the plant (already :meth:`Harness.reset`). update: ``(state, meas) -> (state, cmd,
+        info)``, e.g. ``jax.jit(urhrc.hrc.hrc_step(...).update)``. state: its initial state.
+      contacts_fn: ``(t, h) -> [Contact]`` the operator at time ``t`` (e.g. ``Fig14.contacts``).
+      log_info: keys of ``info`` to record.
+
+    Returns:
+      ``(logs, state)``: ``logs`` a dict of arrays over the cycles, ``t`` (T,) [s], ``q`` (T, n)
+      [rad], ``p_true`` (T, 3) [m] and ``R_true`` (T, 3, 3) the flange pose, ``cmd`` (T, n)
+      [rad/s], ``tau_c`` (T, n) [N m] the true joint torques of body contacts, ``f_true``
+      (T, 3) [N] the true force on the tool, and the ``log_info`` entries.
+    """
+    n = int(round(T / h.dt))
+    meas = h.step(np.zeros(6))
+    logs = {k: [] for k in ("t", "q", "p_true", "R_true", "cmd", "tau_c", "f_true") + tuple(log_info)}
+    for _ in range(n):
+        state, cmd_j, info = update(state, meas)
+        cmd, sel = jax.device_get((cmd_j, {k: info[k] for k in log_info}))
+        cs = contacts_fn(h.t, h)
+        tau_c = sum((contact_torque(h, c) for c in cs if c.link > 0), np.zeros(6))
+        f_true = sum((c.force for c in cs if c.link == 0), np.zeros(3))
+        meas = h.step(cmd, cs)
+        p, R = h.flange()
+        for k, v in (("t", h.t), ("q", h.q), ("p_true", p), ("R_true", R), ("cmd", cmd), ("tau_c", tau_c),
+                     ("f_true", f_true)):
+            logs[k].append(v)
+        for k in log_info:
+            logs[k].append(sel[k])
+    return {k: np.asarray(v) for k, v in logs.items()}, state
