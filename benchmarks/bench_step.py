@@ -1,7 +1,11 @@
 """Latency and throughput of the HRC step (residual eq. (3) + detection + admittance eq. (5)).
 
 * jitted ``hrc_step(...).update`` on one measurement: p50 / p99 / max over N calls
-  (``block_until_ready`` each), N = 100,000 (``--quick``: 10,000);
+  (``block_until_ready`` each), N = 100,000 (``--quick``: 10,000), with pytrees in and out
+  (20 input and 36 output arrays) and with the state, measurement and output packed into
+  flat arrays of at most 64 float64 each, as the exported step does (each array is a
+  per-call cost, and XLA:CPU runs a program sequentially in the calling thread only when
+  every buffer is at most 512 bytes; with a larger one it hands kernels to a thread pool);
 * the same step written with pinocchio + numpy (``pin.crba``, ``C^T qd`` from
   ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity``, the sensor frame Jacobian,
   a numpy pseudoinverse control law);
@@ -10,6 +14,8 @@
 Prints one table (device, batch, dtype, ...) and, with ``--results``, appends the CPU rows
 to the ``bench_step`` section of benchmarks/RESULTS.md (other sections kept).
 Pin to one core for the single-call numbers: ``taskset -c 0 python benchmarks/bench_step.py``.
+Asynchronous CPU dispatch is switched off (:func:`urhrc.runtime.low_latency_jax`, as ``urhrc
+run`` does): a control loop reads every result at once.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ import time
 import jax
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime.low_latency_jax()
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -61,21 +68,40 @@ def stats(ts):
     return np.percentile(ts, 50), np.percentile(ts, 99), ts.max()
 
 
-def bench_jax(n_calls, dtype):
-    robot, step, _ = make(dtype)
-    state = step.init(jnp.asarray(Q0, dtype), jnp.zeros(6, dtype), t0=0.0)
-    m = meas_for(0, dtype)
-    f = jax.jit(step.update).lower(state, m).compile()      # AOT: no tracing cache lookup per call
-    out = f(state, m)
+def _time_calls(f, args, n_calls):
+    out = f(*args)
     jax.block_until_ready(out)
     ts = np.empty(n_calls)
     pc = time.perf_counter
     for i in range(n_calls):
         t0 = pc()
-        out = f(state, m)
+        out = f(*args)
         jax.block_until_ready(out)
         ts[i] = pc() - t0
     return stats(ts)
+
+
+def bench_jax(n_calls, dtype, flat=False):
+    from jax.flatten_util import ravel_pytree
+    robot, step, _ = make(dtype)
+    state = step.init(jnp.asarray(Q0, dtype), jnp.zeros(6, dtype), t0=0.0)
+    m = meas_for(0, dtype)
+    if not flat:
+        return _time_calls(jax.jit(step.update), (state, m), n_calls)
+    xs, unravel_s = ravel_pytree(state)
+    xm, unravel_m = ravel_pytree(m)
+    cap = 512 // np.dtype(dtype).itemsize
+    assert xs.size <= cap and xm.size <= cap, (xs.size, xm.size)
+
+    def update_flat(xs, xm):
+        s, cmd, info = step.update(unravel_s(xs), unravel_m(xm))
+        groups, cur, size = [], [], 0          # outputs packed leaf by leaf, <= cap values each
+        for x in jax.tree_util.tree_leaves((cmd, info)):
+            if size + x.size > cap:
+                groups, cur, size = groups + [cur], [], 0
+            cur, size = cur + [jnp.ravel(x).astype(dtype)], size + x.size
+        return (ravel_pytree(s)[0],) + tuple(jnp.concatenate(g) for g in groups + [cur])
+    return _time_calls(jax.jit(update_flat), (xs, xm), n_calls)
 
 
 def bench_pinocchio(n_calls):
@@ -174,7 +200,11 @@ def main():
     rows = []
     for dt_ in (np.float64, np.float32):
         p50, p99, mx = bench_jax(n, dt_)
-        rows.append(("cpu", "jax jit step", 1, np.dtype(dt_).name, p50, p99, mx, 1e6 / p50))
+        rows.append(("cpu", "jax jit step (pytrees)", 1, np.dtype(dt_).name, p50, p99, mx, 1e6 / p50))
+    for dt_ in (np.float64, np.float32):
+        p50, p99, mx = bench_jax(n, dt_, flat=True)
+        rows.append(("cpu", "jax jit step (flat arrays, as exported)", 1, np.dtype(dt_).name, p50, p99, mx,
+                     1e6 / p50))
     p50, p99, mx = bench_pinocchio(n)
     rows.append(("cpu", "pinocchio+numpy step", 1, "float64", p50, p99, mx, 1e6 / p50))
     for dt_ in (np.float64, np.float32):
