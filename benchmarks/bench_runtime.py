@@ -6,13 +6,16 @@ Rows (CPU, float64, one robot):
 * ``Loop.tick`` (no log / with the CSV log): pack, exported step, safety checks, final clamp;
 * ``pinocchio+numpy step``: the same computation written with pinocchio and numpy
   (imported from benchmarks/bench_step.py);
+* ``noise reference``: a fixed numpy workload as long as the bare call's p50, timed the same
+  way: its p99 is what the machine itself adds to a cycle of that length;
 * ``500 Hz loop jitter``: lateness of ``precise_sleep_until`` (time.sleep + perf_counter spin)
   over consecutive 2 ms periods.
 
 p50 / p99 / max over 100,000 cycles (``--quick``: 10,000; the jitter run: 10,000 / 2,000
 periods). ``--results`` writes the table into the ``bench_runtime`` section of
 benchmarks/RESULTS.md (other sections kept). Pin to one core for steadier numbers:
-``taskset -c 0 python benchmarks/bench_runtime.py``.
+``taskset -c 0 python benchmarks/bench_runtime.py``. Asynchronous CPU dispatch is off, as in
+``urhrc run`` (:func:`urhrc.runtime.low_latency_jax`).
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ import time
 import jax
 
 jax.config.update("jax_enable_x64", True)
-jax.config.update("jax_cpu_enable_async_dispatch", False)
+jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime.low_latency_jax()
 
 import numpy as np  # noqa: E402
 
@@ -68,6 +71,24 @@ def bench_bare(st, m0, n):
         t0 = pc()
         s, o = st.update(s, flat)
         o = np.asarray(o)
+        ts[i] = pc() - t0
+    return stats(ts)
+
+
+def bench_noise_reference(n, target_us):
+    """A fixed numpy workload of about ``target_us`` per call, timed the same way: its p99/p50
+    is what this machine (scheduler, interrupts, a shared VM) adds to any cycle of that length."""
+    a, x = np.random.default_rng(0).random((6, 6)), np.ones(6)
+    pc = time.perf_counter
+    t0 = pc()
+    for _ in range(2000):
+        a @ x
+    reps = max(1, int(round(target_us * 1e-6 / ((pc() - t0) / 2000))))
+    ts = np.empty(n)
+    for i in range(n):
+        t0 = pc()
+        for _ in range(reps):
+            a @ x
         ts[i] = pc() - t0
     return stats(ts)
 
@@ -120,6 +141,8 @@ def main(argv=None):
         rows.append(("Loop.tick + CSV log (fsync/50)", "float64", n) + bench_tick(st, m0, n, os.path.join(tmp, "b.csv")))
     from bench_step import bench_pinocchio
     rows.append(("pinocchio+numpy step", "float64", n) + bench_pinocchio(n))
+    rows.append(("noise reference: fixed numpy work of the bare call's p50", "float64", n)
+                 + bench_noise_reference(n, rows[0][3]))
     rows.append(("500 Hz loop jitter (lateness)", "-", nj) + bench_jitter(nj))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     head = "| what | device | dtype | cycles | p50 [us] | p99 [us] | max [us] |\n|---|---|---|---:|---:|---:|---:|"
