@@ -280,7 +280,6 @@ def fit_candidate(c: Candidate, ctx, r, sigma, n_blocks=5, ridge=1e-9, alpha=1e-
     bl = blocks(ctx.N, n_blocks)
     rz = r[:, J] / sigma[J]
     s0_b = np.array([np.sum(rz[b] ** 2) for b in bl])
-    best = None
     per_g = []
     for nl, PhiJ, offJ in grid_bases(c, ctx):
         P = PhiJ / sigma[J][None, :, None]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.effects import REGISTRY, Effect, make
-from .candidates import Candidate, effect_current, fit_candidate, polish
+from .candidates import Candidate, fit_candidate, polish
 from .compare import context, noise_floor
 
 

@@ -227,7 +227,7 @@ class Report:
         figs = self.figures(out, prefix)
         self.to_json(out / f"{prefix}.json")
         c = self.comparison
-        md = [f"# Diagnosis\n", "```", self.text(), "```\n", "## Error per joint\n",
+        md = ["# Diagnosis\n", "```", self.text(), "```\n", "## Error per joint\n",
               "| joint | RMS error [A] | noise floor [A] | RMS / noise | mean [A] | max [A] | current RMS [A] |",
               "|---|---|---|---|---|---|---|"]
         for j in range(len(c["rms"])):

@@ -69,7 +69,7 @@ def static_poses_experiment(truth, n_poses=500, seed=0, payload=None, noise_seed
 
 def _cubic_moves(targets, durations, rest, fs):
     """Rest-to-rest quintic segments through ``targets`` (positions, velocities, accelerations)."""
-    ts, qs, vs, as_ = [], [], [], []
+    qs, vs, as_ = [], [], []
     q0 = targets[0]
     for q1, T in zip(targets[1:], durations):
         n = int(round(T * fs))

@@ -25,7 +25,6 @@ import numpy as np
 from .. import io
 from ..model.catalog import MAMEDOV_UR10E_DRIVE_GAINS, ur10e
 from ._common import rms
-from .errors import IdentificationError
 from .filtering import FilterSpec, prepare
 from .full import EXCITATION_FILTER, Experiment, identify_full
 from .paper import (assemble_robot, combine_xi, fit_drive_gains_unknown_com, fit_gravity_dynamic,

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import OPTIONAL_FIELDS, Dataset
+from .dataset import Dataset
 from .errors import DataFileError, DataFileWarning, DatasetError
 
 __all__ = ["load", "save", "detect_format", "read_csv", "write_csv", "read_npz", "write_npz",
@@ -615,7 +615,7 @@ _BAD_NAME = re.compile(r"[,;\t\n\r\"#]|^\s|\s$")
 def write_csv(data: Dataset, path, *, write_meta: bool = True) -> None:
     """Write a ur_rtde-style CSV (see module docstring); exact round trip via :func:`read_csv`."""
     path = Path(path)
-    N, n = data.n_samples, data.n_joints
+    n = data.n_joints
     names, columns = ["timestamp"], [data.t]
     for fname, prefix in RTDE_COLUMNS.items():
         arr = getattr(data, fname)

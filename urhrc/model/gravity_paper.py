@@ -107,7 +107,7 @@ def extended_gravity_regressor(robot: Robot, q):
     ``Y_g^[e](q) @ extended_gravity_coefficients(robot) == g(q) / K`` [A].
     """
     Yg = gravity_regressor(robot, q)
-    blocks, col = [], 0
+    col = 0
     out = jnp.zeros((6, N_EXTENDED), Yg.dtype)
     for j, k in enumerate(N_COEFFS_PER_JOINT):
         if k:
