@@ -2,6 +2,7 @@
 # One lent-GPU call per stage; every log lands under $OUT. Usage on the device machine:
 #   bash benchmarks/gpu_session.sh A    # ceilings, dynamics, step, sim throughput (about 7 min)
 #   bash benchmarks/gpu_session.sh B    # the full-size tuning run (4096 x 10 s x 500 Hz x 100 iters)
+#   bash benchmarks/gpu_session.sh C    # dynamics, 4096 x 10 s sim, step only (about 5 min)
 set -o pipefail
 . benchmarks/gpu_env.sh || exit 1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -27,6 +28,11 @@ PY
   run bench_step 120 python3 benchmarks/bench_step.py --quick
   run bench_sim_1s 200 python3 benchmarks/bench_sim.py --batches 1024 8192 65536 --duration 1
   run bench_sim_10s 120 python3 benchmarks/bench_sim.py --batches 4096 --duration 10
+fi
+if [ "$stage" = C ]; then       # the short version for a nearly spent lease (about 5 min)
+  run bench_dynamics 100 python3 benchmarks/bench_dynamics.py --quick
+  run bench_sim_10s 150 python3 benchmarks/bench_sim.py --batches 4096 --duration 10
+  run bench_step 80 python3 benchmarks/bench_step.py --quick
 fi
 if [ "$stage" = B ]; then
   run bench_tune 570 python3 benchmarks/bench_tune.py --json "$OUT/bench_tune.json"
