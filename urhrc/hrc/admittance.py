@@ -27,8 +27,8 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .detection import safe_norm
 from ..model.small import mm, mv
+from .detection import safe_norm
 
 
 class AdmittanceParams(NamedTuple):

@@ -30,12 +30,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model.dynamics import dynamics_terms, friction_torque
+from ..model.small import mm, mtv, mv
 from . import ft as ftm
 from .admittance import Admittance, AdmittanceParams, admittance_command
 from .detection import (DetectionParams, DetectionState, Detector, contact_detector, detection_init,
                         detection_update, safe_norm)
 from .residual import ResidualObserver, ResidualParams, ResidualState, residual_beta, residual_recursion
-from ..model.small import mm, mtv, mv
 
 # Reason codes of info["reason"] (int32).
 OK, NONFINITE, STALE, TOO_OLD, WRENCH_MISSING, GAP = 0, 1, 2, 3, 4, 5

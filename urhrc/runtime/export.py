@@ -300,7 +300,9 @@ class CompiledStep:
         return buf
 
     def unpack(self, out) -> dict:
-        """The flat (O,) output as a dict of numpy arrays (``qd_cmd``, ``r``, ``contact``, ...)."""
+        """The flat (O,) output as a dict: vectors (``qd_cmd``, ``r``, ``f_e``, ``p``) as views of
+        ``out``, scalars as Python numbers (``contact``, ``moving``, ``valid`` bool; ``link``,
+        ``reason`` int; the rest float)."""
         out = np.asarray(out)
         vals = out.tolist()                 # scalars as Python numbers, vectors as views of ``out``
         d = {k: out[a:b] if b - a > 1 else vals[a] for k, (a, b) in self.layout["out"].items()}

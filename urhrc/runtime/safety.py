@@ -118,9 +118,8 @@ class Safety:
           ``reason`` (:data:`OK`, :data:`JOINT_LIMIT`, :data:`CMD_VELOCITY` or :data:`CMD_ACCEL`),
           ``cmd`` (n,) the clamped command (a numpy array), ``ok`` whether it is within limits.
         """
-        raw, prev, q = (np.asarray(x, float).tolist() for x in (raw, prev, q))
-        vmax, amax = self.qd_max.tolist(), self.qdd_max.tolist()
-        qmin, qmax = self.q_min.tolist(), self.q_max.tolist()
+        raw, prev, q, vmax, amax, qmin, qmax = (np.asarray(x, float).tolist() for x in (
+            raw, prev, q, self.qd_max, self.qdd_max, self.q_min, self.q_max))
         m = self.limit_margin
         isf = math.isfinite
         q_ok = all(isf(x) for x in q)
