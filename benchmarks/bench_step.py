@@ -15,17 +15,26 @@ Prints one table (device, batch, dtype, ...) and, with ``--results``, appends th
 to the ``bench_step`` section of benchmarks/RESULTS.md (other sections kept).
 Pin to one core for the single-call numbers: ``taskset -c 0 python benchmarks/bench_step.py``.
 Asynchronous CPU dispatch is switched off (:func:`urhrc.runtime.low_latency_jax`, as ``urhrc
-run`` does): a control loop reads every result at once.
+run`` does): a control loop reads every result at once. Like ``urhrc run``, the script
+re-executes itself with mimalloc preloaded (:mod:`urhrc.runtime.malloc`; ``URHRC_MALLOC=system``
+keeps glibc's), and times the flat float64 row again in a child process with glibc's malloc.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import subprocess
 import sys
 import time
 
-import jax
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+if __name__ == "__main__":
+    from urhrc.runtime.malloc import reexec_with_fast_malloc
+    reexec_with_fast_malloc()          # before JAX starts: the allocator is chosen at process start
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime.low_latency_jax()
@@ -33,9 +42,9 @@ jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 from urhrc.hrc import Measurement, admittance, ft_calibration, hrc_step, residual_observer  # noqa: E402
 from urhrc.model.kinematics import flange_pose  # noqa: E402
+from urhrc.runtime.malloc import describe  # noqa: E402
 from urhrc.sim.truth import paper_truth  # noqa: E402
 
 Q0 = np.array([-1.677, -1.119, 1.588, -1.882, -1.571, 0.0])
@@ -183,14 +192,31 @@ def bench_batch(device, batch, dtype, reps):
     return dt, batch / dt
 
 
+def _glibc_flat_row(quick):
+    env = dict(os.environ, URHRC_MALLOC="system")
+    env["LD_PRELOAD"] = ":".join(p for p in env.get("LD_PRELOAD", "").split(":")
+                                 if p and not any(k in os.path.basename(p) for k in ("mimalloc", "tcmalloc", "jemalloc")))
+    cmd = [sys.executable, os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else [])
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)   # same CPU affinity
+    for line in res.stdout.splitlines():
+        if line.startswith("ROW "):
+            return tuple(json.loads(line[4:]))
+    raise RuntimeError(f"bench_step: the glibc child failed:\n{res.stderr[-2000:]}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="10,000 single calls instead of 100,000")
     ap.add_argument("--results", action="store_true", help="append CPU rows to benchmarks/RESULTS.md")
     ap.add_argument("--cpu-batch", type=int, default=4096)
     ap.add_argument("--gpu-batch", type=int, default=65536)
+    ap.add_argument("--rows-json", action="store_true", help=argparse.SUPPRESS)    # the glibc child
     args = ap.parse_args()
     n = 10_000 if args.quick else 100_000
+    if args.rows_json:
+        print("ROW " + json.dumps(bench_jax(n, np.float64, flat=True)))
+        return
+    alloc = describe()
     cpu = jax.devices("cpu")[0]
     cpu_name = platform.processor() or platform.machine()
     try:
@@ -203,8 +229,12 @@ def main():
         rows.append(("cpu", "jax jit step (pytrees)", 1, np.dtype(dt_).name, p50, p99, mx, 1e6 / p50))
     for dt_ in (np.float64, np.float32):
         p50, p99, mx = bench_jax(n, dt_, flat=True)
-        rows.append(("cpu", "jax jit step (flat arrays, as exported)", 1, np.dtype(dt_).name, p50, p99, mx,
-                     1e6 / p50))
+        rows.append(("cpu", f"jax jit step (flat arrays, as exported), {alloc}", 1, np.dtype(dt_).name, p50,
+                     p99, mx, 1e6 / p50))
+        if dt_ == np.float64 and alloc != "glibc malloc":
+            p50, p99, mx = _glibc_flat_row(args.quick)
+            rows.append(("cpu", "jax jit step (flat arrays, as exported), glibc malloc (child process)", 1,
+                         "float64", p50, p99, mx, 1e6 / p50))
     p50, p99, mx = bench_pinocchio(n)
     rows.append(("cpu", "pinocchio+numpy step", 1, "float64", p50, p99, mx, 1e6 / p50))
     for dt_ in (np.float64, np.float32):
@@ -223,7 +253,7 @@ def main():
     fmt = lambda v: "-" if v != v else f"{v:,.1f}"
     lines = [head, sep] + [f"| {d} | {w} | {b} | {t} | {fmt(a)} | {fmt(c)} | {fmt(m)} | {thr:,.0f} |"
                            for d, w, b, t, a, c, m, thr in rows]
-    print(f"CPU: {cpu_name}, {os.cpu_count()} cores, jax {jax.__version__}, {n:,} single calls")
+    print(f"CPU: {cpu_name}, {os.cpu_count()} cores, jax {jax.__version__}, {n:,} single calls, allocator {alloc}")
     print("\n".join(lines))
     if args.results:
         path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "RESULTS.md")

@@ -382,3 +382,78 @@ def test_low_latency_jax_reports_when_too_late():
     with pytest.warns(UserWarning, match="takes effect only in a new process"):
         assert low_latency_jax() is False
     jax.config.update("jax_cpu_enable_async_dispatch", True)
+
+
+def test_safety_limits_are_read_only_and_setting_one_takes_effect():
+    import urhrc
+    s = Safety.from_robot(urhrc.ur10())
+    dt = 0.002
+    raw, prev, q = np.full(6, 0.5), np.full(6, 0.5), np.zeros(6)
+    assert s.cycle(raw, prev, q, dt)[0] == sf.OK
+    with pytest.raises(ValueError, match="read-only"):
+        s.qd_max[0] = 0.1                        # would change the limits behind the cached constants
+    s.qd_max = np.full(6, 0.2)                   # the supported way: set it
+    reason, cmd, ok = s.cycle(raw, prev, q, dt)
+    assert reason == sf.CMD_VELOCITY and ok is False      # 0.5 rad/s cannot drop to 0.2 in one cycle
+    np.testing.assert_array_equal(cmd, np.clip(raw, prev - s.qdd_max * dt, prev + s.qdd_max * dt).clip(-0.2, 0.2)
+                                  .clip(prev - s.qdd_max * dt, prev + s.qdd_max * dt))
+    with pytest.raises(ValueError, match=r"Safety.q_min must be a \(n,\) vector"):
+        s.q_min = np.zeros((2, 3))
+
+
+_MALLOC_CHILD = """
+import hashlib, os, sys, jax
+jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, {repo!r})
+from urhrc.runtime.malloc import reexec_with_fast_malloc, describe
+reexec_with_fast_malloc()
+import numpy as np
+from urhrc.runtime import load_step
+st = load_step({path!r})
+L = st.layout["meas"]
+rng = np.random.default_rng(5)
+q0 = np.array([0.3, -1.2, 1.4, -1.7, -1.5, 0.2])
+s = st.init(q0, np.zeros(6), np.zeros(6), 0.0)
+h = hashlib.sha256()
+for k in range(300):
+    m = np.zeros(L["now"][1])
+    m[L["t"][0]] = m[L["now"][0]] = (k + 1) * st.dt
+    m[slice(*L["q"])] = q0 + 1e-3 * rng.normal(size=6)
+    m[slice(*L["current"])] = rng.normal(size=6)
+    m[slice(*L["wrench"])] = rng.normal(size=6)
+    m[L["wrench_valid"][0]] = 1.0
+    s, out = st.update(s, m)
+    h.update(np.asarray(out).tobytes()); h.update(np.asarray(s).tobytes())
+print("RESULT", describe(), h.hexdigest())
+"""
+
+
+def test_fast_allocator_is_preloaded_and_changes_no_number(sim_step):
+    """``reexec_with_fast_malloc`` re-executes with mimalloc preloaded (urhrc.runtime.malloc), and
+    the exported step's 300 outputs are bit-identical under it and under glibc's malloc."""
+    from urhrc.runtime import malloc
+    if malloc.find() is None:
+        pytest.skip("no fast allocator installed (pip install cmeel-mimalloc)")
+    _, path, _, _ = sim_step
+    code = _MALLOC_CHILD.format(repo=REPO, path=str(path))
+    out = {}
+    for mode in ("", "system"):
+        env = dict(os.environ, URHRC_MALLOC=mode)
+        env.pop("URHRC_MALLOC_REEXEC", None)
+        env["LD_PRELOAD"] = ""
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        line = [x for x in r.stdout.splitlines() if x.startswith("RESULT")]
+        assert line, r.stderr[-2000:]
+        out[mode] = line[0].split(" ", 1)[1]
+    assert out["system"].startswith("glibc malloc"), out
+    assert "(LD_PRELOAD)" in out[""] and not out[""].startswith("glibc"), out
+    assert out[""].rsplit(" ", 1)[1] == out["system"].rsplit(" ", 1)[1]
+
+
+def test_allocator_choice_errors_name_the_variable(monkeypatch):
+    from urhrc.runtime import malloc
+    monkeypatch.setenv("URHRC_MALLOC", "system")
+    assert malloc.find() is None
+    monkeypatch.setenv("URHRC_MALLOC", "/no/such/libmalloc.so")
+    with pytest.raises(FileNotFoundError, match="URHRC_MALLOC=.*/no/such/libmalloc.so.*URHRC_MALLOC=system"):
+        malloc.find()

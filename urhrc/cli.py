@@ -33,6 +33,7 @@ def _usage() -> str:
 
 
 def main(argv=None) -> int:
+    from_command_line = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
@@ -45,6 +46,11 @@ def main(argv=None) -> int:
     if cmd not in COMMANDS:
         print(f"urhrc: unknown command {cmd!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    if cmd == "run" and from_command_line:
+        # the control loop: a fast allocator takes a third off each step call (urhrc.runtime.malloc);
+        # it must be loaded at process start, so the command re-executes itself once
+        from .runtime.malloc import reexec_with_fast_malloc
+        reexec_with_fast_malloc()
     module, fn, _ = COMMANDS[cmd]
     return int(getattr(importlib.import_module(module), fn)(rest) or 0)
 

@@ -96,8 +96,10 @@ def main_run(argv=None) -> int:
     t0 = time.time()
     s = loop.run()
     cu = sorted(s.compute_us[10:]) or [0.0]
+    from .malloc import describe
     print(f"{s.cycles} cycles in {time.time() - t0:.1f} s wall; compute p50 {cu[len(cu) // 2]:.0f} us, "
-          f"p99 {cu[int(0.99 * (len(cu) - 1))]:.0f} us" + (f"; STOP: {s.stop_text}" if s.stop_reason else ""))
+          f"p99 {cu[int(0.99 * (len(cu) - 1))]:.0f} us ({describe()})"
+          + (f"; STOP: {s.stop_text}" if s.stop_reason else ""))
     if log:
         print(f"log: {log}")
     if sim and isinstance(backend, SimBackend):

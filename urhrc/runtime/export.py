@@ -288,15 +288,21 @@ class CompiledStep:
 
     def pack(self, meas, now=None, out: np.ndarray | None = None) -> np.ndarray:
         """A :class:`~urhrc.hrc.Measurement` as the flat (M,) input (``now`` default: ``meas.t``)."""
-        L = self.layout["meas"]
-        buf = np.empty(self.layout["meas_size"], self.dtype) if out is None else out
-        buf[L["t"][0]] = meas.t
-        buf[L["q"][0]:L["q"][1]] = meas.q
-        buf[L["qd"][0]:L["qd"][1]] = meas.qd
-        buf[L["current"][0]:L["current"][1]] = meas.current
-        buf[L["wrench"][0]:L["wrench"][1]] = meas.wrench
-        buf[L["wrench_valid"][0]] = 1.0 if bool(np.asarray(meas.wrench_valid)) else 0.0
-        buf[L["now"][0]] = meas.t if now is None else now
+        sl = self.__dict__.get("_pack_spec")
+        if sl is None:
+            L = self.layout["meas"]
+            sl = self.__dict__["_pack_spec"] = (
+                L["t"][0], slice(*L["q"]), slice(*L["qd"]), slice(*L["current"]), slice(*L["wrench"]),
+                L["wrench_valid"][0], L["now"][0], self.layout["meas_size"])
+        it, sq, sqd, si, sw, iv, inow, size = sl
+        buf = np.empty(size, self.dtype) if out is None else out
+        buf[it] = meas.t
+        buf[sq] = meas.q
+        buf[sqd] = meas.qd
+        buf[si] = meas.current
+        buf[sw] = meas.wrench
+        buf[iv] = 1.0 if meas.wrench_valid else 0.0
+        buf[inow] = meas.t if now is None else now
         return buf
 
     def unpack(self, out) -> dict:
@@ -305,9 +311,12 @@ class CompiledStep:
         ``reason`` int; the rest float)."""
         out = np.asarray(out)
         vals = out.tolist()                 # scalars as Python numbers, vectors as views of ``out``
-        d = {k: out[a:b] if b - a > 1 else vals[a] for k, (a, b) in self.layout["out"].items()}
-        for k in ("contact", "moving", "valid"):
-            d[k] = d[k] > 0.5
+        spec = self.__dict__.get("_unpack_spec")
+        if spec is None:
+            spec = self.__dict__["_unpack_spec"] = tuple(
+                (k, a, b if b - a > 1 else None) for k, (a, b) in self.layout["out"].items())
+        d = {k: vals[a] if b is None else out[a:b] for k, a, b in spec}
+        d["contact"], d["moving"], d["valid"] = d["contact"] > 0.5, d["moving"] > 0.5, d["valid"] > 0.5
         d["link"], d["reason"] = int(d["link"]), int(d["reason"])
         return d
 

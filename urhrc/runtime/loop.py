@@ -48,13 +48,15 @@ def low_latency_jax() -> bool:
 @dataclass
 class TickResult:
     """One cycle: ``cmd`` (n,) the command to send [rad/s] (already clamped, a stop ramp after a
-    fault), ``info`` (the step's unpacked output), ``reason`` (runtime code, 0 ok), ``stopped``."""
+    fault), ``info`` (the step's unpacked output), ``reason`` (runtime code, 0 ok), ``stopped``,
+    and the cycle's compute times."""
 
     cmd: np.ndarray
     info: dict
     reason: int
     stopped: bool
-    compute_us: float = 0.0
+    compute_us: float = 0.0     #: the whole tick [us]: pack, exported step, safety, clamp
+    step_us: float = 0.0        #: the exported step alone [us]: its call and reading its output
 
 
 @dataclass
@@ -63,7 +65,8 @@ class Summary:
     stop_reason: int = 0
     stop_text: str = ""
     overruns: int = 0
-    compute_us: list = field(default_factory=list)
+    compute_us: list = field(default_factory=list)      #: per cycle, the whole tick [us]
+    step_us: list = field(default_factory=list)         #: per cycle, the exported step alone [us]
     wall_s: float = 0.0
 
 
@@ -116,7 +119,6 @@ class Loop:
         self._overruns = 0
         self._last_tick = None
         self._buf = np.empty(step.layout["meas_size"], step.dtype)
-        self._ireason = step.layout["out"]["reason"][0]
 
     # -- set-up
     def start(self, meas0, tare=None):
@@ -157,11 +159,11 @@ class Loop:
                 reason = sf.OVERRUN
         self._last_tick = t0
         flat = self.step.pack(meas, now, out=self._buf)
+        t1 = self.clock()
         self.state, out = self.step.update(self.state, flat)
-        out = np.asarray(out)
-        raw = out[:self.n]
-        step_reason = int(out[self._ireason])
         info = self.step.unpack(out)
+        step_us = 1e6 * (self.clock() - t1)
+        raw, step_reason = info["qd_cmd"], info["reason"]
         if reason == sf.OK and status is not None and status.get("protective_stop"):
             reason = sf.PROTECTIVE_STOP
         if reason == sf.OK and step_reason != 0:
@@ -182,7 +184,7 @@ class Loop:
         us = 1e6 * (self.clock() - t0)
         if self.log is not None:
             self.log.row(meas, info, cmd, reason, self.stopped, us)
-        return TickResult(cmd=cmd, info=info, reason=reason, stopped=self.stopped, compute_us=us)
+        return TickResult(cmd, info, reason, self.stopped, us, step_us)
 
     # -- the whole session
     def run(self, max_cycles: int | None = None, on_cycle=None) -> Summary:
@@ -205,6 +207,7 @@ class Loop:
                 st = b.status() if hasattr(b, "status") else None
                 res = self.tick(meas, status=st)
                 s.compute_us.append(res.compute_us)
+                s.step_us.append(res.step_us)
                 if res.stopped:
                     b.stop(res.cmd)
                     if not np.any(res.cmd):

@@ -43,12 +43,16 @@ REASONS.update({
 })
 
 
+_LIMITS = ("qd_max", "qdd_max", "q_min", "q_max")
+
+
 @dataclass
 class Safety:
     """Limits the loop enforces (default: the robot's; pass tighter ones for a first session).
 
     Attributes:
-      qd_max, qdd_max, q_min, q_max: (n,) [rad/s], [rad/s^2], [rad].
+      qd_max, qdd_max, q_min, q_max: (n,) [rad/s], [rad/s^2], [rad]; stored as read-only float
+        copies: to change a limit, set the attribute (``safety.qd_max = new``).
       limit_margin: [rad] distance to a position limit that stops the robot.
       max_overruns: consecutive overruns that stop it. overrun_factor: a cycle longer than
         this many periods is an overrun.
@@ -118,30 +122,65 @@ class Safety:
           ``reason`` (:data:`OK`, :data:`JOINT_LIMIT`, :data:`CMD_VELOCITY` or :data:`CMD_ACCEL`),
           ``cmd`` (n,) the clamped command (a numpy array), ``ok`` whether it is within limits.
         """
-        raw, prev, q, vmax, amax, qmin, qmax = (np.asarray(x, float).tolist() for x in (
-            raw, prev, q, self.qd_max, self.qdd_max, self.q_min, self.q_max))
-        m = self.limit_margin
+        lim = self._per_joint(dt)
+        raw = raw.tolist() if isinstance(raw, np.ndarray) else [float(x) for x in raw]
+        prev = prev.tolist() if isinstance(prev, np.ndarray) else [float(x) for x in prev]
+        q = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in np.asarray(q, float)]
         isf = math.isfinite
         q_ok = all(isf(x) for x in q)
-        near = q_ok and any(x < lo + m or x > hi - m for x, lo, hi in zip(q, qmin, qmax))
-        nonfinite = fast = jerk = False
+        near = nonfinite = fast = jerk = False
         out, ok = [], True
-        for c, p, x, v, a, lo, hi in zip(raw, prev, q, vmax, amax, qmin, qmax):
-            ad = a * dt
+        # per joint: velocity limit v, its check bound vb, acceleration step ad, its bound ab,
+        # the position limits lo, hi and the stop band lo + margin, hi - margin
+        for c, p, x, (v, vb, ad, ab, lo, hi, lom, him) in zip(raw, prev, q, lim):
+            if q_ok and (x < lom or x > him):
+                near = True
             if not isf(c):
                 nonfinite, c = True, 0.0
             else:
-                fast = fast or abs(c) > v * (1 + 1e-9) + 1e-12
-                jerk = jerk or abs(c - p) > ad * (1 + 1e-6) + 1e-12
-            c = min(max(c, p - ad), p + ad)
-            c = min(max(c, -v), v)
+                if c > vb or -c > vb:
+                    fast = True
+                if c - p > ab or p - c > ab:
+                    jerk = True
+            pl, ph = p - ad, p + ad
+            c = pl if c < pl else ph if c > ph else c
+            c = -v if c < -v else v if c > v else c
             if q_ok:
-                c = min(max(c, min((lo - x) / dt, 0.0)), max((hi - x) / dt, 0.0))
-                c = min(max(c, p - ad), p + ad)
-            ok = ok and abs(c) <= v * (1 + 1e-9) + 1e-12 and abs(c - p) <= ad * (1 + 1e-6) + 1e-12
+                a, b = (lo - x) / dt, (hi - x) / dt
+                a = a if a < 0.0 else 0.0
+                b = b if b > 0.0 else 0.0
+                c = a if c < a else b if c > b else c
+                c = pl if c < pl else ph if c > ph else c
+            if ok and (c > vb or -c > vb or c - p > ab or p - c > ab):
+                ok = False
             out.append(c)
         reason = (JOINT_LIMIT if near else CMD_VELOCITY if (nonfinite or fast) else CMD_ACCEL if jerk else OK)
         return reason, np.array(out), ok
+
+    def _per_joint(self, dt):
+        """Per-joint constants of :meth:`cycle` for period ``dt`` (cached; setting a limit or
+        the margin clears the cache, and the limit arrays are read-only so they cannot change
+        behind it)."""
+        cache = self.__dict__.get("_pj")
+        if cache is not None and cache[0] == dt:
+            return cache[1]
+        m = self.limit_margin
+        lim = tuple((v, v * (1 + 1e-9) + 1e-12, a * dt, a * dt * (1 + 1e-6) + 1e-12, lo, hi, lo + m, hi - m)
+                    for v, a, lo, hi in zip(self.qd_max.tolist(), self.qdd_max.tolist(), self.q_min.tolist(),
+                                            self.q_max.tolist()))
+        self.__dict__["_pj"] = (dt, lim)
+        return lim
+
+    def __setattr__(self, name, value):
+        if name in _LIMITS:
+            value = np.array(value, float)
+            if value.ndim != 1:
+                raise ValueError(f"Safety.{name} must be a (n,) vector of per-joint limits, got shape "
+                                 f"{value.shape}")
+            value.setflags(write=False)       # changing a limit means setting it (which clears the cache)
+        if name in _LIMITS or name == "limit_margin":
+            self.__dict__.pop("_pj", None)
+        object.__setattr__(self, name, value)
 
     def ok(self, cmd, prev, dt) -> bool:
         """True when ``cmd`` (after :meth:`clamp`) is within the velocity and acceleration limits."""

@@ -1,0 +1,117 @@
+"""A faster memory allocator for the real-time loop (``LD_PRELOAD`` of mimalloc).
+
+Every call of the exported step allocates its output and scratch buffers inside XLA:CPU. Under
+glibc's ``malloc`` that costs about a third of the call and most of its tail: on one core of the
+development machine (2-core Xeon VM, jax 0.10.2) the bare step call takes 22 us p50 / 50-68 us
+p99 with glibc and 14-15 us p50 / 31-35 us p99 with mimalloc or tcmalloc preloaded, in
+alternating runs (``benchmarks/bench_runtime.py`` prints both). A trivial jitted call goes from
+8.5 / 30 us to 7 / 13 us. glibc's tunables (``tcache_count``, ``arena_max``) did not help.
+
+An allocator can only be swapped when the process starts, so:
+
+* ``urhrc run`` (and ``benchmarks/bench_runtime.py``) re-execute themselves once with
+  ``LD_PRELOAD`` set when a fast allocator is found and none is loaded; ``URHRC_MALLOC=system``
+  turns that off, ``URHRC_MALLOC=/path/lib.so`` picks the library;
+* your own control process: ``LD_PRELOAD=$(python -m urhrc.runtime.malloc) python my_loop.py``.
+
+The library comes from the ``cmeel-mimalloc`` wheel (a dependency of urhrc on Linux), else from
+the system (``libtcmalloc_minimal``, ``libjemalloc``, ``libmimalloc``). Linux only: elsewhere
+:func:`find` returns None and nothing is re-executed.
+"""
+from __future__ import annotations
+
+import ctypes.util
+import os
+import sys
+
+ENV = "URHRC_MALLOC"                 # "system": keep glibc's malloc; a path: preload that library
+_REEXEC = "URHRC_MALLOC_REEXEC"      # set in the re-executed process (never re-execute twice)
+_NAMES = ("mimalloc", "tcmalloc", "jemalloc")
+
+
+def find() -> str | None:
+    """The path of a fast allocator to preload, or None (not Linux, ``URHRC_MALLOC=system``, or
+    none installed). ``URHRC_MALLOC`` set to a path that does not exist raises ``FileNotFoundError``."""
+    if not sys.platform.startswith("linux"):
+        return None
+    want = os.environ.get(ENV, "").strip()
+    if want.lower() in ("system", "glibc", "off", "0", "none"):
+        return None
+    if want:
+        if not os.path.isfile(want):
+            raise FileNotFoundError(f"{ENV}={want!r}: no such file; fix: give the path of an allocator "
+                                    f"library (e.g. libmimalloc.so), or set {ENV}=system to keep glibc's malloc")
+        return want
+    try:
+        from importlib import metadata
+        dist = metadata.distribution("cmeel-mimalloc")
+        for f in dist.files or ():
+            name = str(f)
+            if name.endswith("lib/libmimalloc.so") or "lib/libmimalloc.so." in name:
+                path = str(dist.locate_file(f))
+                if os.path.isfile(path):
+                    return path
+    except Exception:  # noqa: BLE001 - not installed, or an odd installation
+        pass
+    for lib in ("tcmalloc_minimal", "tcmalloc", "jemalloc", "mimalloc"):
+        name = ctypes.util.find_library(lib)
+        if name:
+            return name
+    return None
+
+
+def active() -> str | None:
+    """The fast allocator mapped into this process (a path from ``/proc/self/maps``), or None."""
+    try:
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                path = line.rstrip("\n").split(" ")[-1]
+                base = os.path.basename(path)
+                if base.startswith("lib") and any(n in base for n in _NAMES) and ".so" in base:
+                    return path
+    except OSError:
+        pass
+    return None
+
+
+def describe() -> str:
+    """One line for logs and benchmark tables: which allocator this process uses."""
+    a = active()
+    return f"{os.path.basename(a).split('.so')[0][3:]} (LD_PRELOAD)" if a else "glibc malloc"
+
+
+def reexec_with_fast_malloc(argv: list[str] | None = None) -> None:
+    """Re-execute this process once with a fast allocator preloaded (returns when nothing is
+    done: one is loaded already, none is found, ``URHRC_MALLOC=system``, or this process is the
+    re-executed one). Call it first thing in a command's entry point, before any work.
+
+    Args:
+      argv: the command line to run again (default: ``sys.orig_argv``, the interpreter's own).
+    """
+    if os.environ.get(_REEXEC) or active():
+        return
+    lib = find()
+    if lib is None:
+        return
+    env = dict(os.environ)
+    env["LD_PRELOAD"] = lib + (":" + env["LD_PRELOAD"] if env.get("LD_PRELOAD") else "")
+    env[_REEXEC] = "1"
+    args = list(argv if argv is not None else getattr(sys, "orig_argv", [sys.executable] + sys.argv))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable] + args[1:], env)
+
+
+def main() -> int:
+    """``python -m urhrc.runtime.malloc``: print the library to put in ``LD_PRELOAD``."""
+    lib = find()
+    if lib is None:
+        print("no fast allocator found (pip install cmeel-mimalloc, or set URHRC_MALLOC=/path/lib.so)",
+              file=sys.stderr)
+        return 1
+    print(lib)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
