@@ -134,6 +134,31 @@ def bench_in_loop(st, n):
     return stats(np.asarray(s.step_us[10:]) * 1e-6), stats(np.asarray(s.compute_us[10:]) * 1e-6), s.cycles
 
 
+def bench_floor_in_loop(st, n):
+    """A trivial jitted call of the step's signature (two arrays in, two out), timed between the
+    same plant steps as :func:`bench_in_loop`: what this machine's caches cost any jitted call
+    in that loop (the step cannot be faster than this)."""
+    import jax.numpy as jnp
+    be = SimBackend(rate=st.rate, duration=n / st.rate + 1.0, realtime=False)
+    m0 = be.start()
+    k_out = st.layout["out_size"]
+    f = jax.jit(lambda s, m: (s + 1.0, m[:k_out] * 2.0 if m.shape[0] >= k_out else jnp.resize(m, k_out)))
+    s = jnp.zeros(st.layout["state_size"], st.dtype)
+    flat = st.pack(m0)
+    s, o = f(s, flat)
+    ts = np.empty(n)
+    pc = time.perf_counter
+    z = np.zeros(st.robot.n)
+    for i in range(n):
+        be.send(z)
+        flat = st.pack(be.read(), out=flat)
+        t0 = pc()
+        s, o = f(s, flat)
+        o = np.asarray(o)
+        ts[i] = pc() - t0
+    return stats(ts[10:])
+
+
 def bench_jitter(n, rate=500.0):
     dt = 1.0 / rate
     late = np.empty(n)
@@ -165,6 +190,8 @@ def main(argv=None):
         step_in, tick_in, k = bench_in_loop(st, n)
         rows.append((f"exported step, in Loop.run (sim backend), {alloc}", "float64", k - 10) + step_in)
         rows.append((f"whole Loop.tick, in Loop.run (sim backend), {alloc}", "float64", k - 10) + tick_in)
+        rows.append((f"floor: a trivial jitted call, same loop, {alloc}", "float64", n - 10)
+                    + bench_floor_in_loop(st, n))
         rows.append((f"exported step (bare call), {alloc}", "float64", n) + bench_bare(st, m0, n))
         rows.append((f"Loop.tick, no log, {alloc}", "float64", n) + bench_tick(st, m0, n))
         if args.rows_json:
@@ -172,11 +199,11 @@ def main(argv=None):
             return
         rows.append(("Loop.tick + CSV log (fsync/50)", "float64", n) + bench_tick(st, m0, n, os.path.join(tmp, "b.csv")))
     if alloc != "glibc malloc":
-        rows[4:4] = _glibc_rows(args.quick)
+        rows[5:5] = _glibc_rows(args.quick)
     from bench_step import bench_pinocchio
     rows.append(("pinocchio+numpy step", "float64", n) + bench_pinocchio(n))
     rows.append(("noise reference: fixed numpy work of the bare call's p50", "float64", n)
-                 + bench_noise_reference(n, rows[2][3]))
+                 + bench_noise_reference(n, rows[3][3]))
     rows.append(("500 Hz loop jitter (lateness)", "-", nj) + bench_jitter(nj))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     head = "| what | device | dtype | cycles | p50 [us] | p99 [us] | max [us] |\n|---|---|---|---:|---:|---:|---:|"

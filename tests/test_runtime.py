@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 import zipfile
 
 import jax
@@ -457,3 +458,41 @@ def test_allocator_choice_errors_name_the_variable(monkeypatch):
     monkeypatch.setenv("URHRC_MALLOC", "/no/such/libmalloc.so")
     with pytest.raises(FileNotFoundError, match="URHRC_MALLOC=.*/no/such/libmalloc.so.*URHRC_MALLOC=system"):
         malloc.find()
+
+
+def test_session_log_syncs_in_the_background_and_reports_a_failed_sync(tmp_path, monkeypatch):
+    """fsync runs in the log's own thread (not in the control thread's row()); a failed fsync is
+    raised by a later row() with the file named, and the rows written so far load."""
+    import threading
+    from urhrc.hrc import Measurement
+    from urhrc.runtime import log as lg
+    calls = []
+    real = os.fsync
+
+    def spy(fd):
+        calls.append(threading.current_thread().name)
+        return real(fd)
+    monkeypatch.setattr(lg.os, "fsync", spy)
+    z = np.zeros(6)
+    m = Measurement(t=np.asarray(0.0), q=z, qd=z, current=z, wrench=z, wrench_valid=np.asarray(True))
+    path = tmp_path / "bg.csv"
+    log = lg.SessionLog(path, 6, fsync_every=10)
+    for k in range(40):
+        log.row(m._replace(t=np.asarray(0.002 * k)), {}, z, 0, False)
+        time.sleep(0.002)                                  # a 500 Hz loop's idle time
+    log.close()
+    assert "urhrc-log-fsync" in calls                      # the rows' syncs ran in the thread
+    assert calls.count(threading.main_thread().name) == 2  # only the header's and close()'s
+    assert io.load(path).n_samples == 40
+
+    def broken(fd):
+        raise OSError(28, "No space left on device")
+    log = lg.SessionLog(tmp_path / "full.csv", 6, fsync_every=5)
+    monkeypatch.setattr(lg.os, "fsync", broken)
+    with pytest.raises(OSError, match=r"full.csv.*fsync failed.*No space left"):
+        for k in range(200):
+            log.row(m._replace(t=np.asarray(0.002 * k)), {}, z, 0, False)
+            time.sleep(0.001)
+    monkeypatch.setattr(lg.os, "fsync", real)
+    log.close()
+    assert io.load(tmp_path / "full.csv").n_samples >= 5

@@ -10,7 +10,9 @@ label_qd_cmd_k`` (command sent), ``label_reason`` (runtime code, see
 
 Each row goes to the file with one ``os.write`` on an ``O_APPEND`` descriptor (a killed
 process leaves whole rows; the kernel keeps them), rows are batched ``flush_every`` cycles
-at most, and ``os.fsync`` runs every ``fsync_every`` cycles (power loss costs at most that).
+at most, and ``os.fsync`` runs every ``fsync_every`` cycles (power loss costs at most that), in a
+background thread: an fsync can block for milliseconds (6.8 ms seen on the development VM), longer
+than a 2 ms cycle, and it releases the GIL, so the control thread only pays the ``os.write``.
 ``timestamp`` is kept non-decreasing and the measurement columns finite (a non-finite value
 is replaced by the last logged one; the row's reason says why), so the file always loads.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +59,23 @@ class SessionLog:
         self.rows = 0
         self._last_t = -np.inf
         self._last = None
+        self._sync_wanted = threading.Event()
+        self._closing = False
+        self._sync_error = None
+        self._syncer = threading.Thread(target=self._sync_loop, name="urhrc-log-fsync", daemon=True)
+        self._syncer.start()
+
+    def _sync_loop(self):
+        while True:
+            self._sync_wanted.wait()
+            self._sync_wanted.clear()
+            if self._closing:
+                return
+            try:
+                os.fsync(self.fd)
+            except OSError as exc:           # reported by the next row() / close()
+                self._sync_error = exc
+                return
 
     def row(self, meas, info: dict, cmd, reason: int, stopped: bool, compute_us: float = 0.0):
         """Append one cycle (``meas`` a Measurement, ``info`` the unpacked step output)."""
@@ -84,7 +104,10 @@ class SessionLog:
         if len(self._buf) >= self.flush_every:
             self.flush()
         if self.rows % self.fsync_every == 0:
-            os.fsync(self.fd)
+            if self._sync_error is not None:
+                raise OSError(f"session log '{self.path}': fsync failed ({self._sync_error}); the disk may be "
+                              "full or gone: the rows so far are in the file") from self._sync_error
+            self._sync_wanted.set()           # the background thread syncs; this one does not wait
 
     def flush(self):
         if self._buf:
@@ -95,6 +118,9 @@ class SessionLog:
         if self.fd is None:
             return
         self.flush()
+        self._closing = True
+        self._sync_wanted.set()
+        self._syncer.join()
         os.fsync(self.fd)
         os.close(self.fd)
         self.fd = None
