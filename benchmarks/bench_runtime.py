@@ -2,6 +2,12 @@
 
 Rows (CPU, float64, one robot):
 
+* ``exported step, in Loop.run (sim backend)``: the step's own time per cycle
+  (:attr:`TickResult.step_us`) while ``Loop.run`` drives the MuJoCo-simulated UR10 through the
+  scripted session, unpaced; ``whole Loop.tick`` the same run's tick time;
+* ``floor: a trivial jitted call, same loop``: a jitted call of the step's signature that does
+  almost nothing, timed between the same plant steps: what the machine's cold caches cost any
+  jitted call in that loop;
 * ``exported step (bare call)``: ``CompiledStep.update(state, flat)`` + reading the output back;
 * ``Loop.tick`` (no log / with the CSV log): pack, exported step, safety checks, final clamp;
 * ``pinocchio+numpy step``: the same computation written with pinocchio and numpy
@@ -14,13 +20,13 @@ Rows (CPU, float64, one robot):
 p50 / p99 / max over 100,000 cycles (``--quick``: 10,000; the jitter run: 10,000 / 2,000
 periods). ``--results`` writes the table into the ``bench_runtime`` section of
 benchmarks/RESULTS.md (other sections kept). Pin to one core for steadier numbers:
-``taskset -c 0 python benchmarks/bench_runtime.py``. Asynchronous CPU dispatch is off, as in
+``taskset -c 1 python benchmarks/bench_runtime.py``. Asynchronous CPU dispatch is off, as in
 ``urhrc run`` (:func:`urhrc.runtime.low_latency_jax`).
 
 Like ``urhrc run``, the script re-executes itself with a fast allocator preloaded
-(:mod:`urhrc.runtime.malloc`, mimalloc from the cmeel-mimalloc wheel), and runs the bare call and
-``Loop.tick`` rows again in a child process with glibc's malloc, for the comparison on the same
-machine in the same run. ``URHRC_MALLOC=system`` keeps glibc's malloc in the main run too.
+(:mod:`urhrc.runtime.malloc`, mimalloc from the cmeel-mimalloc wheel), and runs the first five
+rows again in a child process with glibc's malloc, for the comparison on the same machine in the
+same run. ``URHRC_MALLOC=system`` keeps glibc's malloc in the main run too.
 """
 from __future__ import annotations
 
@@ -28,7 +34,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -49,7 +54,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, HERE)
 
 from urhrc.runtime import Loop, SimBackend, export_step, load_step, precise_sleep_until, save_step  # noqa: E402
-from urhrc.runtime.malloc import describe  # noqa: E402
+from urhrc.runtime.malloc import describe, run_with_system_malloc  # noqa: E402
 
 
 def stats(ts_s):
@@ -221,16 +226,10 @@ def main(argv=None):
 
 
 def _glibc_rows(quick):
-    """The bare-call and Loop.tick rows again, in a child process that keeps glibc's malloc."""
-    env = dict(os.environ, URHRC_MALLOC="system")
-    env["LD_PRELOAD"] = ":".join(p for p in env.get("LD_PRELOAD", "").split(":")
-                                 if p and not any(k in os.path.basename(p) for k in ("mimalloc", "tcmalloc", "jemalloc")))
-    cmd = [sys.executable, os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else [])
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)   # same CPU affinity
-    for line in res.stdout.splitlines():
-        if line.startswith("ROWS "):
-            return [tuple(r) for r in json.loads(line[5:])]
-    raise RuntimeError(f"bench_runtime: the glibc child failed:\n{res.stderr[-2000:]}")
+    """The in-loop, floor, bare-call and Loop.tick rows again, in a child process that keeps
+    glibc's malloc."""
+    argv = [os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else [])
+    return [tuple(r) for r in run_with_system_malloc(argv, "ROWS")]
 
 
 def write_results(table, dev, load, n, p99, p99_tick):

@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 
@@ -44,7 +43,7 @@ import numpy as np  # noqa: E402
 
 from urhrc.hrc import Measurement, admittance, ft_calibration, hrc_step, residual_observer  # noqa: E402
 from urhrc.model.kinematics import flange_pose  # noqa: E402
-from urhrc.runtime.malloc import describe  # noqa: E402
+from urhrc.runtime.malloc import describe, run_with_system_malloc  # noqa: E402
 from urhrc.sim.truth import paper_truth  # noqa: E402
 
 Q0 = np.array([-1.677, -1.119, 1.588, -1.882, -1.571, 0.0])
@@ -193,15 +192,9 @@ def bench_batch(device, batch, dtype, reps):
 
 
 def _glibc_flat_row(quick):
-    env = dict(os.environ, URHRC_MALLOC="system")
-    env["LD_PRELOAD"] = ":".join(p for p in env.get("LD_PRELOAD", "").split(":")
-                                 if p and not any(k in os.path.basename(p) for k in ("mimalloc", "tcmalloc", "jemalloc")))
-    cmd = [sys.executable, os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else [])
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)   # same CPU affinity
-    for line in res.stdout.splitlines():
-        if line.startswith("ROW "):
-            return tuple(json.loads(line[4:]))
-    raise RuntimeError(f"bench_step: the glibc child failed:\n{res.stderr[-2000:]}")
+    """The flat float64 row again, in a child process that keeps glibc's malloc."""
+    argv = [os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else [])
+    return tuple(run_with_system_malloc(argv, "ROW"))
 
 
 def main():

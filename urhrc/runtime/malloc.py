@@ -102,6 +102,23 @@ def reexec_with_fast_malloc(argv: list[str] | None = None) -> None:
     os.execve(sys.executable, [sys.executable] + args[1:], env)
 
 
+def run_with_system_malloc(argv: list[str], tag: str, timeout: float = 1800.0):
+    """Run ``argv`` (a Python command line) in a child process that keeps glibc's malloc (for
+    same-run comparisons), and return the JSON after ``tag`` on its first line that starts
+    with it. The child inherits this process's CPU affinity."""
+    import json
+    import subprocess
+    env = dict(os.environ, **{ENV: "system"})
+    env["LD_PRELOAD"] = ":".join(p for p in env.get("LD_PRELOAD", "").split(":")
+                                 if p and not any(k in os.path.basename(p) for k in _NAMES))
+    res = subprocess.run([sys.executable] + list(argv), env=env, capture_output=True, text=True,
+                         timeout=timeout)
+    for line in res.stdout.splitlines():
+        if line.startswith(tag + " "):
+            return json.loads(line[len(tag) + 1:])
+    raise RuntimeError(f"the glibc-malloc child {argv} failed (exit {res.returncode}):\n{res.stderr[-2000:]}")
+
+
 def main() -> int:
     """``python -m urhrc.runtime.malloc``: print the library to put in ``LD_PRELOAD``."""
     lib = find()
