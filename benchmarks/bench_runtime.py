@@ -8,6 +8,8 @@ Rows (CPU, float64, one robot):
 * ``floor: a trivial jitted call, same loop``: a jitted call of the step's signature that does
   almost nothing, timed between the same plant steps: what the machine's cold caches cost any
   jitted call in that loop;
+* ``exported step, Loop.run paced at 500 Hz``: the same, paced in real time (sleep + spin to
+  each period), with the loop's pre-warm call 150 us before each sample and without it;
 * ``exported step (bare call)``: ``CompiledStep.update(state, flat)`` + reading the output back;
 * ``Loop.tick`` (no log / with the CSV log): pack, exported step, safety checks, final clamp;
 * ``pinocchio+numpy step``: the same computation written with pinocchio and numpy
@@ -17,14 +19,14 @@ Rows (CPU, float64, one robot):
 * ``500 Hz loop jitter``: lateness of ``precise_sleep_until`` (time.sleep + perf_counter spin)
   over consecutive 2 ms periods.
 
-p50 / p99 / max over 100,000 cycles (``--quick``: 10,000; the jitter run: 10,000 / 2,000
-periods). ``--results`` writes the table into the ``bench_runtime`` section of
+p50 / p99 / max over 100,000 cycles (``--quick``: 10,000; the paced rows 20,000 / 5,000; the
+jitter run: 10,000 / 2,000 periods). ``--results`` writes the table into the ``bench_runtime`` section of
 benchmarks/RESULTS.md (other sections kept). Pin to one core for steadier numbers:
 ``taskset -c 1 python benchmarks/bench_runtime.py``. Asynchronous CPU dispatch is off, as in
 ``urhrc run`` (:func:`urhrc.runtime.low_latency_jax`).
 
 Like ``urhrc run``, the script re-executes itself with a fast allocator preloaded
-(:mod:`urhrc.runtime.malloc`, mimalloc from the cmeel-mimalloc wheel), and runs the first five
+(:mod:`urhrc.runtime.malloc`, mimalloc from the cmeel-mimalloc wheel), and runs the first seven
 rows again in a child process with glibc's malloc, for the comparison on the same machine in the
 same run. ``URHRC_MALLOC=system`` keeps glibc's malloc in the main run too.
 """
@@ -139,6 +141,17 @@ def bench_in_loop(st, n):
     return stats(np.asarray(s.step_us[10:]) * 1e-6), stats(np.asarray(s.compute_us[10:]) * 1e-6), s.cycles
 
 
+def bench_paced(st, n, prewarm_us):
+    """``Loop.run`` paced at the step's rate (500 Hz: sleep, then spin, until each period) over
+    the simulated UR10: the exported step's own time per cycle, with or without the pre-warm
+    call ``prewarm_us`` before each sample (:class:`urhrc.runtime.Loop`)."""
+    be = SimBackend(rate=st.rate, duration=n / st.rate + 0.5 / st.rate, realtime=True)
+    s = Loop(st, be, realtime=True, prewarm_us=prewarm_us).run(max_cycles=n)
+    if s.stop_reason:
+        raise RuntimeError(f"bench: the paced loop stopped ({s.stop_text})")
+    return stats(np.asarray(s.step_us[10:]) * 1e-6), s.cycles
+
+
 def bench_floor_in_loop(st, n):
     """A trivial jitted call of the step's signature (two arrays in, two out), timed between the
     same plant steps as :func:`bench_in_loop`: what this machine's caches cost any jitted call
@@ -197,6 +210,11 @@ def main(argv=None):
         rows.append((f"whole Loop.tick, in Loop.run (sim backend), {alloc}", "float64", k - 10) + tick_in)
         rows.append((f"floor: a trivial jitted call, same loop, {alloc}", "float64", n - 10)
                     + bench_floor_in_loop(st, n))
+        npaced = 5_000 if args.quick else 20_000
+        for pw in (150.0, 0.0):
+            r, k = bench_paced(st, npaced, pw)
+            rows.append((f"exported step, Loop.run paced at {st.rate:g} Hz (sim), pre-warm "
+                         f"{'%g us' % pw if pw else 'off'}, {alloc}", "float64", k - 10) + r)
         rows.append((f"exported step (bare call), {alloc}", "float64", n) + bench_bare(st, m0, n))
         rows.append((f"Loop.tick, no log, {alloc}", "float64", n) + bench_tick(st, m0, n))
         if args.rows_json:
@@ -204,11 +222,11 @@ def main(argv=None):
             return
         rows.append(("Loop.tick + CSV log (fsync/50)", "float64", n) + bench_tick(st, m0, n, os.path.join(tmp, "b.csv")))
     if alloc != "glibc malloc":
-        rows[5:5] = _glibc_rows(args.quick)
+        rows[7:7] = _glibc_rows(args.quick)
     from bench_step import bench_pinocchio
     rows.append(("pinocchio+numpy step", "float64", n) + bench_pinocchio(n))
     rows.append(("noise reference: fixed numpy work of the bare call's p50", "float64", n)
-                 + bench_noise_reference(n, rows[3][3]))
+                 + bench_noise_reference(n, rows[5][3]))
     rows.append(("500 Hz loop jitter (lateness)", "-", nj) + bench_jitter(nj))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     head = "| what | device | dtype | cycles | p50 [us] | p99 [us] | max [us] |\n|---|---|---|---:|---:|---:|---:|"

@@ -496,3 +496,45 @@ def test_session_log_syncs_in_the_background_and_reports_a_failed_sync(tmp_path,
     monkeypatch.setattr(lg.os, "fsync", real)
     log.close()
     assert io.load(tmp_path / "full.csv").n_samples >= 5
+
+
+def test_prewarm_calls_change_no_command(sim_step):
+    """A paced loop's pre-warm call (the step on the last input, result discarded) runs once a
+    cycle and leaves every command, residual and state as without it."""
+    st, _, _, _ = sim_step
+
+    class Clock:
+        t = 0.0
+
+    def run(prewarm_us):
+        clk = Clock()
+        calls = []
+        real = st.update
+
+        class Counting:
+            def __getattr__(self, k):
+                return getattr(st, k)
+
+            def update(self, s, m):
+                calls.append(clk.t)
+                return real(s, m)
+        be = SimBackend(rate=RATE, duration=0.3)
+
+        def sleep_until(t):
+            clk.t = max(clk.t, t)
+        loop = Loop(Counting(), be, realtime=True, clock=lambda: clk.t, sleep_until=sleep_until,
+                    prewarm_us=prewarm_us)
+        cmds, rs = [], []
+        s = loop.run(on_cycle=lambda lp, res: (cmds.append(res.cmd.copy()), rs.append(res.info["r"].copy())))
+        return s, np.array(cmds), np.array(rs), np.asarray(loop.state), calls
+
+    s0, c0, r0, x0, n0 = run(0.0)
+    s1, c1, r1, x1, n1 = run(150.0)
+    assert s0.cycles == s1.cycles == 149 and s0.stop_reason == s1.stop_reason == 0   # 0.3 s at 500 Hz
+    assert len(n0) == s0.cycles and len(n1) == 2 * s1.cycles           # one pre-warm per period
+    np.testing.assert_array_equal(c0, c1)
+    np.testing.assert_array_equal(r0, r1)
+    np.testing.assert_array_equal(x0, x1)
+    warm_at = np.asarray(n1[1::2])                 # 150 us before each period's sample
+    np.testing.assert_allclose(np.diff(warm_at), st.dt, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(n1[2::2]) - warm_at[:-1], 150e-6, atol=1e-9)
