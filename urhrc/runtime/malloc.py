@@ -1,11 +1,15 @@
 """A faster memory allocator for the real-time loop (``LD_PRELOAD`` of mimalloc).
 
 Every call of the exported step allocates its output and scratch buffers inside XLA:CPU. Under
-glibc's ``malloc`` that costs about a third of the call and most of its tail: on one core of the
-development machine (2-core Xeon VM, jax 0.10.2) the bare step call takes 22 us p50 / 50-68 us
-p99 with glibc and 14-15 us p50 / 31-35 us p99 with mimalloc or tcmalloc preloaded, in
-alternating runs (``benchmarks/bench_runtime.py`` prints both). A trivial jitted call goes from
-8.5 / 30 us to 7 / 13 us. glibc's tunables (``tcache_count``, ``arena_max``) did not help.
+glibc's ``malloc`` that costs about a third of the call and most of its tail. On one core of the
+development machine (2-core Xeon VM, jax 0.10.2), over 100,000 bare calls of the step:
+
+* with glibc's ``malloc``: 23-35 us p50 and 62-77 us p99;
+* with mimalloc preloaded: 15-16 us p50 and 37-44 us p99.
+
+``bench_step.py`` and ``bench_runtime.py`` print both in the same run. tcmalloc does as well as
+mimalloc, and jemalloc a little less. A trivial jitted call goes from 8.5 / 30 us to 7 / 13 us.
+glibc's tunables (``tcache_count``, ``arena_max``) did not help.
 
 An allocator can only be swapped when the process starts, so:
 
