@@ -160,7 +160,7 @@ def bench_floor_in_loop(st, n):
     be = SimBackend(rate=st.rate, duration=n / st.rate + 1.0, realtime=False)
     m0 = be.start()
     k_out = st.layout["out_size"]
-    f = jax.jit(lambda s, m: (s + 1.0, m[:k_out] * 2.0 if m.shape[0] >= k_out else jnp.resize(m, k_out)))
+    f = jax.jit(lambda s, m: (s + 1.0, jnp.resize(m, k_out) * 2.0))
     s = jnp.zeros(st.layout["state_size"], st.dtype)
     flat = st.pack(m0)
     s, o = f(s, flat)
@@ -255,8 +255,8 @@ def write_results(table, dev, load, n, p99, p99_tick):
     text = open(path).read() if os.path.exists(path) else "# Benchmark results\n"
     sec = (f"## bench_runtime\n\n{time.strftime('%Y-%m-%d')}, {dev}, jax {jax.__version__}, "
            f"`python benchmarks/bench_runtime.py{' --quick' if n < 100_000 else ''}`, load average "
-           f"{load:.1f} at the end of the run (the 2-core machine was shared with other jobs: treat the "
-           "tails as contention, not the code).\n\n" + table +
+           f"{load:.1f} at the end of the run. The in-loop rows are set by cold caches on this shared VM "
+           "(the floor row shows it for any jitted call): see the Allocator section at the top.\n\n" + table +
            f"\n\nTarget p99 < 50 us for the exported step's compute time in the loop (first row): "
            f"{'met' if p99 < 50 else '**not met**'} ({p99:.0f} us); the whole tick with the Python safety "
            f"layer: p99 {p99_tick:.0f} us (second row). The glibc rows come from a child process in the same "
