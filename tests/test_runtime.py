@@ -15,6 +15,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import scipy.signal  # noqa: E402
 import pytest  # noqa: E402
 
 from urhrc import io  # noqa: E402
@@ -46,7 +47,8 @@ def _within_limits(cmd, safety, dt):
 # ------------------------------------------------------------------------------------ sim
 def test_sim_loop_polishing_and_push_and_replay(sim_step, tmp_path):
     """Polishing: position within 1 mm, no reorientation; push: > 10 deg with position within 5 mm;
-    the log loads, and replaying it through the step reproduces residual and commands exactly."""
+    the logged residual is the eq. (3) first-order response of the plant's true contact torque,
+    the log loads, and replaying it through the step reproduces the commands exactly."""
     st, _, _, _ = sim_step
     be = SimBackend(rate=RATE, duration=6.5, seed=3,
                     scenario=fig14_session(polish=[(0.5, 3.0)], push=[(3.4, 6.5)]))
@@ -64,6 +66,14 @@ def test_sim_loop_polishing_and_push_and_replay(sim_step, tmp_path):
     push = phase_summary(H, 3.3, 6.5, lab["contact"], lab["link"], ds.t)
     assert push["dp_mm"] < 5.0 and push["rot_deg"] > 10.0 and push["contact"] and push["link"] == 3, push
     assert _within_limits(lab["qd_cmd"], loop.safety, st.dt)
+    # against the plant's planted truth: eq. (3) makes r the first-order response
+    # r' = G (tau_ext - r) of the true contact torque (MuJoCo's), G = 3.6/s here; the model
+    # error, the noise and the friction the step does not know stay below 0.5 N m of a 21 N m push
+    tau_c = H["tau_c"][:-1]                                   # the contact torque of each logged row
+    a = np.exp(-3.6 * st.dt)
+    ref = scipy.signal.lfilter([1 - a], [1, -a], tau_c, axis=0)
+    assert np.abs(tau_c).max() > 15.0
+    assert np.abs(lab["r"] - ref).max() < 0.5, np.abs(lab["r"] - ref).max(0)
     # replay: same measurements -> bit-identical residual and commands
     rb = ReplayBackend(log)
     rl = Loop(st, rb)
