@@ -47,7 +47,8 @@ def _inputs(robot, t):
                              drive_gain=jnp.asarray(robot.drive_gain))
 
 
-def _currents(robot):
+@jax.jit
+def _currents_jit(robot):
     """Measured currents (STEPS, 6) that the model ``robot`` explains exactly along
     ``q = Q + QD t`` (eq. (24) with its effects, state carried by a scan)."""
     K = jnp.asarray(robot.drive_gain)
@@ -62,10 +63,11 @@ def _currents(robot):
         return s_new, fx.measured_current(robot, x._replace(tau=tau_m), tau_m / K)
     s0 = fx.init_state(robot, _inputs(robot, jnp.asarray(0.0))[1])
     ts = (jnp.arange(STEPS) + 1.0) * DT
-    return np.asarray(jax.jit(lambda: jax.lax.scan(one, s0, ts)[1])())
+    return jax.lax.scan(one, s0, ts)[1]
 
 
-def _residual(robot, cur):
+@jax.jit
+def _residual_jit(robot, cur):
     obs = residual_observer(gain=20.0)
     s0 = obs.init(robot, Q, QD, t=0.0, current=cur[0])
 
@@ -75,7 +77,17 @@ def _residual(robot, cur):
         m = urhrc.Measurement(t=t, q=q, qd=jnp.asarray(QD), current=c, wrench=jnp.zeros(6), wrench_valid=True)
         return obs.update(s, robot, m, dt=DT)
     ts = (jnp.arange(STEPS) + 1.0) * DT
-    return np.asarray(jax.jit(lambda: jax.lax.scan(one, s0, (ts, jnp.asarray(cur)))[1])()[-1])
+    return jax.lax.scan(one, s0, (ts, cur))[1][-1]
+
+
+def _currents(robot):
+    return np.asarray(_currents_jit(robot))
+
+
+def _residual(robot, cur):
+    """The residual (6,) [N m] after STEPS samples of ``cur`` (jitted on the robot as an argument:
+    the model without effects compiles once for every kind)."""
+    return np.asarray(_residual_jit(robot, jnp.asarray(cur)))
 
 
 @pytest.mark.parametrize("kind", sorted(fx.REGISTRY))
