@@ -11,11 +11,17 @@ regressor.
 :func:`evaluate` is how the public functions call a kernel: it keeps them pure and
 jit/vmap/grad-able, and makes ``jax.vmap`` of them run natively batched:
 
+* a constant robot's geometry is evaluated at trace time (numpy) and its numbers are folded
+  into the program (:class:`_F`: a UR's alpha in {0, +-pi/2} makes every ``Rx(alpha)`` a
+  permutation with sign flips, ``a = 0`` or ``d = 0`` drops terms, the first joint's
+  velocity terms vanish);
 * one evaluation with a constant robot uses the scalar-unrolled closed form (:func:`terms`,
-  the lowest latency: the robot's numbers are folded into the program);
-* under ``jax.vmap`` a ``custom_vmap`` evaluates the form vectorised over the links
-  (:func:`terms_vec`, :func:`rnea`, :func:`regressor`) on the whole batch at once instead of
-  vmapping the per-sample trace;
+  the lowest latency);
+* under ``jax.vmap`` a ``custom_vmap`` evaluates the whole batch at once instead of vmapping
+  the per-sample trace: M, g, C^T qd, C, J by the same scalar-unrolled closed form, every
+  scalar an array over the batch (structure of arrays: each operation is one wide elementwise
+  op, :func:`barrier` between the stages), RNEA and its regressor vectorised over the links
+  (:func:`rnea`, :func:`regressor`);
 * a ``custom_jvp`` differentiates the vectorised form with ordinary autodiff (``custom_vmap``
   is not differentiable), so ``jax.grad``/``jax.jacfwd`` work w.r.t. states, link parameters
   and a traced robot;
@@ -34,6 +40,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .kinematics import dh_rows
 
@@ -62,11 +69,13 @@ def _is_concrete(tree):
 
 
 def evaluate(kernel, robot, params, make_geometry, *xs):
-    """``kernel(geometry, *xs, single)`` for a robot, natively batched under ``jax.vmap``.
+    """``kernel(geometry, *xs, form)`` for a robot, natively batched under ``jax.vmap``.
 
     Args:
-      kernel: a module-level kernel ``(geo, *xs, single: bool) -> pytree of arrays`` (``single``:
-        one evaluation of a constant robot, the lowest-latency form; else the batched form).
+      kernel: a module-level kernel ``(geo, *xs, form) -> pytree of arrays``; ``form``: ``"one"``
+        (one evaluation of a constant robot: the lowest-latency form), ``"batch"`` (a batch with a
+        constant robot: the structure-of-arrays closed form), ``"vec"`` (traced geometry,
+        derivatives: vectorised over the links).
       robot: the :class:`~urhrc.model.robot.Robot`; params: (n, 10) link parameters or None.
       make_geometry: ``(robot, params, dtype) -> Geometry``.
       xs: state arrays (n,) (one dtype; the first one's is used).
@@ -97,15 +106,26 @@ def _all_true(out):
 
 
 def _closed(kernel, geo):
-    """``(*xs) -> kernel(geo(), *xs)`` with the geometry closed over (constants)."""
+    """``(*xs) -> kernel(geo(), *xs)`` with the geometry closed over (constants).
+
+    The geometry is evaluated once, at trace time, to numpy: the kernels then fold its numbers
+    into the program (:class:`_F`: the zeros and ones of the DH table cost nothing).
+    """
+    cache = []
+
+    def const():
+        if not cache:
+            with jax.ensure_compile_time_eval():
+                cache.append(Geometry(*(np.asarray(x) for x in geo())))
+        return cache[0]
 
     @jax.custom_batching.custom_vmap
     def core(*xs):
-        return kernel(geo(), *xs, True)
+        return kernel(const(), *xs, "one")
 
     @core.def_vmap
     def _core_vmap(axis_size, in_batched, *xs):
-        out = kernel(geo(), *_broadcast(axis_size, in_batched, xs), False)
+        out = kernel(const(), *_broadcast(axis_size, in_batched, xs), "batch")
         return out, _all_true(out)
 
     @jax.custom_jvp
@@ -114,7 +134,7 @@ def _closed(kernel, geo):
 
     @ad.defjvp
     def _ad_jvp(primals, tangents):
-        return jax.jvp(lambda *a: kernel(geo(), *a, False), primals, tangents)
+        return jax.jvp(lambda *a: kernel(const(), *a, "vec"), primals, tangents)
 
     return ad
 
@@ -129,16 +149,16 @@ def _operand(kernel):
 
     @jax.custom_batching.custom_vmap
     def core(geo, *xs):
-        return kernel(geo, *xs, False)
+        return kernel(geo, *xs, "vec")
 
     @core.def_vmap
     def _core_vmap(axis_size, in_batched, geo, *xs):
         gb, xb = in_batched[0], in_batched[1:]
         if any(jax.tree_util.tree_leaves(gb)):        # a batch of robots: plain vmap
             axes = (jax.tree_util.tree_map(lambda b: 0 if b else None, gb),) + tuple(0 if b else None for b in xb)
-            out = jax.vmap(lambda g, *a: kernel(g, *a, False), in_axes=axes)(geo, *xs)
+            out = jax.vmap(lambda g, *a: kernel(g, *a, "vec"), in_axes=axes)(geo, *xs)
         else:
-            out = kernel(geo, *_broadcast(axis_size, xb, xs), False)
+            out = kernel(geo, *_broadcast(axis_size, xb, xs), "vec")
         return out, _all_true(out)
 
     @jax.custom_jvp
@@ -147,10 +167,81 @@ def _operand(kernel):
 
     @ad.defjvp
     def _ad_jvp(primals, tangents):
-        return jax.jvp(lambda g, *a: kernel(g, *a, False), primals, tangents)
+        return jax.jvp(lambda g, *a: kernel(g, *a, "vec"), primals, tangents)
 
     _OPERAND[kernel] = ad
     return ad
+
+
+# ---------------------------------------------------------------------------------- folded constants
+
+class _F:
+    """An array in a closed form whose other operands may be Python floats (a constant robot).
+
+    The operators fold the constants: ``0 * x = 0``, ``1 * x = x``, ``x + 0 = x``, and floats
+    combine as floats, so the zeros and ones of a DH table (alpha in {0, +-pi/2}, a or d = 0,
+    an identity base) and the products of constants cost no operation at run time. Plain
+    arrays would not fold: XLA keeps ``x * 0.0`` (it is NaN for x = inf).
+    """
+
+    __slots__ = ("a",)
+
+    def __init__(self, a):
+        self.a = a
+
+    def __add__(self, o):
+        if isinstance(o, _F):
+            return _F(self.a + o.a)
+        return self if o == 0 else _F(self.a + o)
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        if isinstance(o, _F):
+            return _F(self.a - o.a)
+        return self if o == 0 else _F(self.a - o)
+
+    def __rsub__(self, o):
+        return _F(-self.a) if o == 0 else _F(o - self.a)
+
+    def __mul__(self, o):
+        if isinstance(o, _F):
+            return _F(self.a * o.a)
+        if o == 0:
+            return 0.0
+        if o == 1:
+            return self
+        return _F(-self.a) if o == -1 else _F(self.a * o)
+
+    __rmul__ = __mul__
+
+    def __neg__(self):
+        return _F(-self.a)
+
+
+def _is_const(geo):
+    """A geometry of numpy arrays (a constant robot, see :func:`_closed`): fold its numbers."""
+    return isinstance(geo.dh, np.ndarray)
+
+
+def _snap(x, tol):
+    """A constant to a Python float, with ``|x| < tol`` -> 0 and ``||x| - 1| < tol`` -> +-1 (the
+    cos/sin of alpha = +-pi/2 are ~1e-17 (float64) or ~4e-8 (float32 alpha) instead of 0)."""
+    x = float(x)
+    if abs(x) < tol:
+        return 0.0
+    return float(np.sign(x)) if abs(abs(x) - 1.0) < tol else x
+
+
+def _rows(x):
+    """A constant array as nested Python floats."""
+    return np.asarray(x, np.float64).tolist()
+
+
+def _arr(v, shape, dtype):
+    """A value of a closed form (array, :class:`_F` or float) as an array of ``shape``."""
+    v = v.a if isinstance(v, _F) else v
+    return jnp.broadcast_to(jnp.asarray(v, dtype), shape)
 
 
 # ---------------------------------------------------------------------------------- scalar algebra
@@ -221,48 +312,70 @@ def _crf(V, F):
     return _v_add(_v_cross(V[0], F[0]), _v_cross(V[1], F[1])), _v_cross(V[0], F[1])
 
 
-def barrier(x, chunk=12):
-    """Materialise the scalar leaves of ``x`` (numerically the identity).
+def barrier(x, chunk=6):
+    """Materialise the array leaves of ``x`` (numerically the identity; floats stay floats).
 
     Without it XLA's CPU loop fusion re-computes whole upstream expression trees inside every
-    consumer kernel (the serial chain makes that blow up), and ``optimization_barrier`` is
-    expanded away on CPU before fusion. A product with an identity matrix is a dot, which XLA
-    does not fuse into its consumers, so the values are computed once per stage.
+    consumer kernel (the serial chain makes that blow up). The leaves are stacked in groups of
+    ``chunk`` and each group goes through ``optimization_barrier``, so it is computed once, by
+    one kernel. (A barrier on the separate leaves did not stop the re-computation on XLA:CPU,
+    jax 0.10; a product with an identity matrix, used before, also works but costs a dot:
+    at batch 4096 float32 M + g + C^T qd ran 1.7e6 evals/s with it, 2.1e6 with this.)
     """
     leaves, tree = jax.tree_util.tree_flatten(x)
-    if not leaves:
+    idx = [i for i, lf in enumerate(leaves) if not isinstance(lf, float)]
+    if not idx:
         return x
-    shape = jnp.broadcast_shapes(*(jnp.shape(lf) for lf in leaves))
+    vals = [leaves[i].a if isinstance(leaves[i], _F) else leaves[i] for i in idx]
+    shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in vals))
     out = []
-    for s in range(0, len(leaves), chunk):
-        part = leaves[s:s + chunk]
-        X = jnp.stack([jnp.broadcast_to(lf, shape) for lf in part])
-        X = jnp.eye(len(part), dtype=X.dtype) @ X.reshape(len(part), -1)
-        out.extend(list(X.reshape((len(part),) + shape)))
-    return jax.tree_util.tree_unflatten(tree, out)
+    for s in range(0, len(vals), chunk):
+        X = jax.lax.optimization_barrier(jnp.stack([jnp.broadcast_to(v, shape) for v in vals[s:s + chunk]]))
+        out.extend(list(X))
+    leaves = list(leaves)
+    for i, v in zip(idx, out):
+        leaves[i] = _F(v) if isinstance(leaves[i], _F) else v
+    return jax.tree_util.tree_unflatten(tree, leaves)
 
 
 def _ident(x):
     return x
 
 
-def _stack_last(vals, batch):
-    return jnp.stack([jnp.broadcast_to(v, batch) for v in vals], -1)
+def _stack_last(vals, batch, dtype):
+    return jnp.stack([_arr(v, batch, dtype) for v in vals], -1)
 
 
 # ---------------------------------------------------------------------------------- kinematics
 
 def kinematics(geo: Geometry, q, bar=_ident):
-    """World rotations and origins of DH frames 0..n as scalar tuples (q: (..., n))."""
+    """World rotations and origins of DH frames 0..n as scalar tuples (q: (..., n)).
+
+    With a constant geometry (numpy) the entries are :class:`_F` or Python floats: a DH
+    rotation ``Rx(alpha)`` with alpha in {0, +-pi/2} is then a permutation with sign flips.
+    """
     dh, B = geo.dh, geo.base
-    R = tuple(tuple(B[r, c] for c in range(3)) for r in range(3))
-    p = (B[0, 3], B[1, 3], B[2, 3])
+    th = jnp.moveaxis(q + jnp.asarray(dh[:, 3], q.dtype), -1, 0)
+    if _is_const(geo):
+        tol = 8 * float(np.finfo(dh.dtype).eps)
+        R = tuple(tuple(_snap(v, tol) for v in row[:3]) for row in _rows(B)[:3])
+        p = tuple(_snap(row[3], tol) for row in _rows(B)[:3])
+        if not np.any(dh[:, 3]):
+            th = jnp.moveaxis(q, -1, 0)
+        cth, sth = bar((jnp.cos(th), jnp.sin(th)))
+        cth, sth = [_F(c) for c in cth], [_F(c) for c in sth]
+        al = np.asarray(dh[:, 1], np.float64)
+        cal, sal = [_snap(v, tol) for v in np.cos(al)], [_snap(v, tol) for v in np.sin(al)]
+        a, d = [float(v) for v in dh[:, 0]], [float(v) for v in dh[:, 2]]
+    else:
+        R = tuple(tuple(B[r, c] for c in range(3)) for r in range(3))
+        p = (B[0, 3], B[1, 3], B[2, 3])
+        cth, sth = bar((jnp.cos(th), jnp.sin(th)))      # once, not inside every consumer
+        cal, sal = jnp.cos(dh[:, 1]), jnp.sin(dh[:, 1])
+        a, d = dh[:, 0], dh[:, 2]
     Rs, ps = [R], [p]
-    th = jnp.moveaxis(q + dh[:, 3], -1, 0)
-    cth, sth = bar((jnp.cos(th), jnp.sin(th)))      # once, not inside every consumer
-    cal, sal = jnp.cos(dh[:, 1]), jnp.sin(dh[:, 1])
     for i in range(dh.shape[0]):
-        A = dh_rows(cth[i], sth[i], cal[i], sal[i], dh[i, 0], dh[i, 2])     # DH frame i-1 -> i
+        A = dh_rows(cth[i], sth[i], cal[i], sal[i], a[i], d[i])     # DH frame i-1 -> i
         p = _v_add(p, _m_vec(R, tuple(A[r][3] for r in range(3))))
         R = _m_mul(R, tuple(tuple(A[r][c] for c in range(3)) for r in range(3)))
         R, p = bar((R, p))
@@ -274,9 +387,10 @@ def kinematics(geo: Geometry, q, bar=_ident):
 def inertia_about_origin(R, p, pi):
     """(m, h_O, I_O) about the world origin, world axes, of link parameters ``pi`` (..., 10)
     given in a frame at ``p`` with axes ``R`` (scalar tuples, or per-link vectors)."""
-    m = pi[..., 0]
-    hw = _m_vec(R, (pi[..., 1], pi[..., 2], pi[..., 3]))
-    Ip = _s_rot(R, tuple(pi[..., 4 + k] for k in range(6)))
+    pi = [pi[..., k] for k in range(10)] if hasattr(pi, "shape") else pi     # array or 10 floats
+    m = pi[0]
+    hw = _m_vec(R, (pi[1], pi[2], pi[3]))
+    Ip = _s_rot(R, tuple(pi[4:10]))
     s = m * _v_dot(p, p) + 2.0 * _v_dot(p, hw)
     mp = _v_scale(m, p)
 
@@ -333,7 +447,11 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
       ``G_j = (dIc_j S_j - S_j x* Pc_j) / 2`` (``dIc_j`` the time derivative of ``Ic_j``). It is
       the Christoffel-symbol C: ``dM/dt - 2C`` is skew-symmetric.
 
-    ``materialize`` inserts :func:`barrier` between all stages (fast for large batches). A
+    A :class:`Geometry` of numpy arrays (a constant robot) is folded in (:class:`_F`); the
+    batch axes of ``q`` may be any (structure of arrays: every scalar is an array over them).
+
+    ``materialize`` inserts :func:`barrier` between all stages (fast for large batches: M + g +
+    C^T qd at batch 4096 float32 ran about 1.5x faster than with the three barriers below). A
     single evaluation gets three barriers only (after the kinematics, the composite inertias
     and the link velocities/momenta): each is one more kernel, and these three are where
     XLA's per-element re-computation cost most (one jitted call: 28.6 -> 15.7 us p50 on one
@@ -343,7 +461,9 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
     batch = q.shape[:-1]
     bar = barrier if materialize else _ident
     stage = _ident if materialize else (lambda x: barrier(x, chunk=8))
-    pi = geo.pi
+    dt = q.dtype
+    const = _is_const(geo)
+    pi = _rows(geo.pi) if const else geo.pi
     Rs, ps = stage(kinematics(geo, q, bar))
     z = [tuple(Rs[j][r][2] for r in range(3)) for j in range(n)]
     o = [ps[j] for j in range(n)]
@@ -365,7 +485,7 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
     if "M" in want or "C" in want:
         IcS = [_i_apply(comp[j], *S[j]) for j in range(n)]
     if "M" in want:
-        arm = geo.armature
+        arm = _rows(geo.armature) if const else geo.armature
         Mrows = [[None] * n for _ in range(n)]
         for j in range(n):
             for k in range(j + 1):
@@ -373,19 +493,20 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
                 Mrows[k][j] = v
                 Mrows[j][k] = v
             Mrows[j][j] = Mrows[j][j] + arm[j]
-        Mrows = [[jnp.broadcast_to(v, batch) for v in r] for r in Mrows]
+        Mrows = [[_arr(v, batch, dt) for v in r] for r in Mrows]
         out["M"] = jnp.stack([jnp.stack(r, -1) for r in Mrows], -2)
     if "g" in want or "gJ" in want:
         u = [_v_sub(comp[j][1], _v_scale(comp[j][0], o[j])) for j in range(n)]
     if "g" in want:
-        gam = (geo.gravity[0], geo.gravity[1], geo.gravity[2])
-        out["g"] = _stack_last([-_v_dot(z[j], _v_cross(u[j], gam)) for j in range(n)], batch)
+        gam = tuple(_rows(geo.gravity)) if const else (geo.gravity[0], geo.gravity[1], geo.gravity[2])
+        out["g"] = _stack_last([-_v_dot(z[j], _v_cross(u[j], gam)) for j in range(n)], batch, dt)
     if "gJ" in want:
         uz = [_v_cross(u[j], z[j]) for j in range(n)]
-        out["gJ"] = jnp.stack([_stack_last(list(uz[j]), batch) for j in range(n)], -2)
+        out["gJ"] = jnp.stack([_stack_last(list(uz[j]), batch, dt) for j in range(n)], -2)
     if need_vel:
         qdv = jnp.moveaxis(qd, -1, 0)
-        zero = jnp.zeros_like(qdv[0])
+        zero = 0.0 if const else jnp.zeros_like(qdv[0])
+        qdv = [_F(v) for v in qdv] if const else qdv
         Vw, Vv = (zero, zero, zero), (zero, zero, zero)
         Vprev, mom, Vs = [], [], []
         for j in range(n):
@@ -404,7 +525,7 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
             Pc[j] = acc
         Sd = [_crm(Vprev[j], S[j]) for j in range(n)]          # dS_j/dt = V_{j-1} x S_j
     if "c" in want:
-        out["c"] = _stack_last([_m_dot(Sd[j], Pc[j]) for j in range(n)], batch)
+        out["c"] = _stack_last([_m_dot(Sd[j], Pc[j]) for j in range(n)], batch, dt)
     if "C" in want:
         Id = [_i_dot(links[k], *Vs[k]) for k in range(n)]
         Idc = [None] * n
@@ -425,26 +546,26 @@ def terms(geo: Geometry, q, qd=None, want=("M", "c", "g", "J"), materialize=Fals
         for i in range(n):
             for j in range(n):
                 rows[i][j] = _m_dot(S[i], F[j]) if i <= j else _m_dot(Sd[j], IcS[i]) + _m_dot(S[j], G[i])
-        out["C"] = jnp.stack([_stack_last(r, batch) for r in rows], -2)
+        out["C"] = jnp.stack([_stack_last(r, batch, dt) for r in rows], -2)
     if "J" in want or "T" in want:
-        Fl = geo.flange
-        pf = _v_add(ps[n], _m_vec(Rs[n], (Fl[0, 3], Fl[1, 3], Fl[2, 3])))
+        Fl = _rows(geo.flange) if const else geo.flange
+        pf = _v_add(ps[n], _m_vec(Rs[n], (Fl[0][3], Fl[1][3], Fl[2][3])))
     if "T" in want:
-        Rf = _m_mul(Rs[n], tuple(tuple(Fl[r, c] for c in range(3)) for r in range(3)))
+        Rf = _m_mul(Rs[n], tuple(tuple(Fl[r][c] for c in range(3)) for r in range(3)))
         zero, one = jnp.zeros(batch, q.dtype), jnp.ones(batch, q.dtype)
-        rows = [_stack_last(list(Rf[r]) + [pf[r]], batch) for r in range(3)]
+        rows = [_stack_last(list(Rf[r]) + [pf[r]], batch, dt) for r in range(3)]
         out["T"] = jnp.stack(rows + [jnp.stack([zero, zero, zero, one], -1)], -2)
     if "J" in want:
         cols = [(_v_cross(z[j], _v_sub(pf, o[j])), z[j]) for j in range(n)]
-        rows = ([_stack_last([cols[j][0][r] for j in range(n)], batch) for r in range(3)]
-                + [_stack_last([cols[j][1][r] for j in range(n)], batch) for r in range(3)])
+        rows = ([_stack_last([cols[j][0][r] for j in range(n)], batch, dt) for r in range(3)]
+                + [_stack_last([cols[j][1][r] for j in range(n)], batch, dt) for r in range(3)])
         out["J"] = jnp.stack(rows, -2)
     return out
 
 
-def _links(vals, batch):
-    """List over frames of arrays with shape ``batch`` -> one array (*batch, n)."""
-    return jnp.stack([jnp.broadcast_to(v, batch) for v in vals], -1)
+def _links(vals, batch, dtype):
+    """List over frames of values with shape ``batch`` -> one array (*batch, n)."""
+    return jnp.stack([_arr(v, batch, dtype) for v in vals], -1)
 
 
 def _frames(geo: Geometry, q):
@@ -452,11 +573,13 @@ def _frames(geo: Geometry, q):
     n = geo.dh.shape[0]
     batch = q.shape[:-1]
     Rs, ps = kinematics(geo, q, barrier)
-    z = tuple(_links([Rs[j][r][2] for j in range(n)], batch) for r in range(3))
-    o = tuple(_links([ps[j][r] for j in range(n)], batch) for r in range(3))
-    R = tuple(tuple(_links([Rs[j + 1][r][c] for j in range(n)], batch) for c in range(3)) for r in range(3))
-    p = tuple(_links([ps[j + 1][r] for j in range(n)], batch) for r in range(3))
-    return barrier((z, o, R, p), chunk=18), (Rs[n], ps[n])
+    dt = q.dtype
+    z = tuple(_links([Rs[j][r][2] for j in range(n)], batch, dt) for r in range(3))
+    o = tuple(_links([ps[j][r] for j in range(n)], batch, dt) for r in range(3))
+    R = tuple(tuple(_links([Rs[j + 1][r][c] for j in range(n)], batch, dt) for c in range(3)) for r in range(3))
+    p = tuple(_links([ps[j + 1][r] for j in range(n)], batch, dt) for r in range(3))
+    Rn = tuple(tuple(_arr(v, batch, dt) for v in row) for row in Rs[n])
+    return barrier((z, o, R, p), chunk=18), (Rn, tuple(_arr(v, batch, dt) for v in ps[n]))
 
 
 def _pair(A, B):
@@ -522,7 +645,7 @@ def terms_vec(geo: Geometry, q, qd=None, want=("M", "c", "g", "J")):
     if "T" in want:
         Rf = _m_mul(Rn, tuple(tuple(Fl[r, c] for c in range(3)) for r in range(3)))
         zero, one = jnp.zeros(batch, dt), jnp.ones(batch, dt)
-        rows = [_stack_last(list(Rf[r]) + [pf[r]], batch) for r in range(3)]
+        rows = [_stack_last(list(Rf[r]) + [pf[r]], batch, dt) for r in range(3)]
         out["T"] = jnp.stack(rows + [jnp.stack([zero, zero, zero, one], -1)], -2)
     if "J" in want:
         pfn = tuple(jnp.asarray(c)[..., None] for c in pf)
@@ -530,46 +653,49 @@ def terms_vec(geo: Geometry, q, qd=None, want=("M", "c", "g", "J")):
     return out
 
 
-# Kernels for :func:`evaluate`: ``kernel(geo, *states, single)``. ``single`` is True for one
-# evaluation with a constant robot (the scalar closed form of :func:`terms`: lowest latency);
-# batches, traced robots and derivatives use :func:`terms_vec` (quick to compile, fast batched).
+# Kernels for :func:`evaluate`: ``kernel(geo, *states, form)``. ``form`` "one" (one evaluation,
+# constant robot) and "batch" (``jax.vmap``, constant robot) use the scalar closed form of
+# :func:`terms` with the robot's numbers folded in; "vec" (traced robots, derivatives) uses
+# :func:`terms_vec` (quick to compile, differentiable in the geometry).
 
-def _t(geo, q, qd, want, single):
-    return terms(geo, q, qd, want) if single else terms_vec(geo, q, qd, want)
-
-
-def k_mass_matrix(geo, q, single):
-    return _t(geo, q, None, ("M",), single)["M"]
-
-
-def k_gravity(geo, q, single):
-    return _t(geo, q, None, ("g",), single)["g"]
+def _t(geo, q, qd, want, form):
+    if form == "vec":
+        return terms_vec(geo, q, qd, want)
+    return terms(geo, q, qd, want, materialize=form == "batch")
 
 
-def k_gravity_jacobian(geo, q, single):
-    return _t(geo, q, None, ("gJ",), single)["gJ"]
+def k_mass_matrix(geo, q, form):
+    return _t(geo, q, None, ("M",), form)["M"]
 
 
-def k_coriolis_transpose_qd(geo, q, qd, single):
-    return _t(geo, q, qd, ("c",), single)["c"]
+def k_gravity(geo, q, form):
+    return _t(geo, q, None, ("g",), form)["g"]
 
 
-def k_coriolis_matrix(geo, q, qd, single):
-    return _t(geo, q, qd, ("C",), single)["C"]
+def k_gravity_jacobian(geo, q, form):
+    return _t(geo, q, None, ("gJ",), form)["gJ"]
 
 
-def k_mass_matrix_dot(geo, q, qd, single):
-    C = _t(geo, q, qd, ("C",), single)["C"]
+def k_coriolis_transpose_qd(geo, q, qd, form):
+    return _t(geo, q, qd, ("c",), form)["c"]
+
+
+def k_coriolis_matrix(geo, q, qd, form):
+    return _t(geo, q, qd, ("C",), form)["C"]
+
+
+def k_mass_matrix_dot(geo, q, qd, form):
+    C = _t(geo, q, qd, ("C",), form)["C"]
     return C + jnp.swapaxes(C, -1, -2)                  # dM/dt = C + C^T
 
 
-def k_step_terms(geo, q, qd, single):
-    o = _t(geo, q, qd, ("M", "c", "g", "J"), single)
+def k_step_terms(geo, q, qd, form):
+    o = _t(geo, q, qd, ("M", "c", "g", "J"), form)
     return o["M"], o["c"], o["g"], o["J"]
 
 
-def k_step_terms_pose(geo, q, qd, single):
-    o = _t(geo, q, qd, ("M", "c", "g", "J", "T"), single)
+def k_step_terms_pose(geo, q, qd, form):
+    o = _t(geo, q, qd, ("M", "c", "g", "J", "T"), form)
     return o["M"], o["c"], o["g"], o["J"], o["T"]
 
 
@@ -589,7 +715,7 @@ def _chain(geo: Geometry, q, qd, qdd, gravity=True):
     batch = q.shape[:-1]
 
     def links(vals):            # list over frames -> array (..., n)
-        return jnp.stack([jnp.broadcast_to(v, batch) for v in vals], -1)
+        return _links(vals, batch, dt)
     z = tuple(links([Rs[j][r][2] for j in range(n)]) for r in range(3))        # joint axes
     o = tuple(links([ps[j][r] for j in range(n)]) for r in range(3))           # their origins
     R = tuple(tuple(links([Rs[j + 1][r][c] for j in range(n)]) for c in range(3)) for r in range(3))
@@ -657,13 +783,13 @@ def regressor(geo: Geometry, q, qd, qdd):
     return jnp.stack(cols, -1)
 
 
-def k_inverse_dynamics(geo, q, qd, qdd, single):
+def k_inverse_dynamics(geo, q, qd, qdd, form):
     return rnea(geo, q, qd, qdd)
 
 
-def k_coriolis_qd(geo, q, qd, single):
+def k_coriolis_qd(geo, q, qd, form):
     return rnea(geo, q, qd, None, gravity=False)
 
 
-def k_regressor(geo, q, qd, qdd, single):
+def k_regressor(geo, q, qd, qdd, form):
     return regressor(geo, q, qd, qdd)
