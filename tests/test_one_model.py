@@ -116,19 +116,39 @@ def test_every_kind_in_the_residual(kind):
     assert np.abs(r_with).max() < 1e-3 * np.abs(r_without).max(), (kind, r_with, r_without)
 
 
-def test_exported_step_carries_the_effects(tmp_path):
-    """The exported step contains the model's effects (its hash covers them) and equals the
-    in-process step; a step without them gives another residual on the same measurements."""
+def _all_residual_kinds():
+    """Every registered kind the residual applies, each with a visible value, spread over the
+    joints (the coupled ones act on the whole arm)."""
+    out = []
+    for i, kind in enumerate(sorted(fx.REGISTRY)):
+        e = _effect(kind)
+        try:
+            fx.check(urhrc.ur10().with_effects(e), "residual")
+        except fx.EffectNotSupported:
+            continue
+        t = fx.REGISTRY[kind]
+        out.append(e if t.coupled else fx.make(kind, i % 6, **dict(e.params)))
+    return out
+
+
+def test_exported_step_carries_every_kind(tmp_path):
+    """One model with every kind the residual applies: the exported step lists them all (its hash
+    covers them), the loaded step equals the in-process flat step bit for bit, and its residual
+    vanishes on currents generated from the same model, while the step without them does not; the
+    kinds the residual refuses are refused by export too, with a fix."""
     from urhrc.runtime.export import export_step, flat_functions, load_step, resolve_gains, save_step
     base = urhrc.ur10()
-    model = base.with_effects(fx.make("stribeck", 2, fs=4.0, vs=0.05), fx.make("current_offset", 1, c=0.3))
+    effs = _all_residual_kinds()
+    kinds = [e.kind for e in effs]
+    assert len(kinds) >= 15 and {"memory_friction", "backlash", "payload", "tilt", "stribeck"} <= set(kinds)
+    model = base.with_effects(*effs)
     s1 = export_step(model, None, 500.0)
     s0 = export_step(base, None, 500.0)
     assert s1.header["robot_sha256"] != s0.header["robot_sha256"]
-    assert [e["kind"] for e in s1.header["robot"]["effects"]] == ["stribeck", "current_offset"]
+    assert [e["kind"] for e in s1.header["robot"]["effects"]] == kinds
     f = save_step(s1, tmp_path / "s.urhrc")
     s1 = load_step(f, robot=model)
-    assert [e.kind for e in s1.robot.effects] == ["stribeck", "current_offset"]
+    assert [e.kind for e in s1.robot.effects] == kinds
     init_f, upd_f, lay = flat_functions(model, resolve_gains(None), 500.0)
     cur = _currents(model)
     st = s1.init(Q, QD, np.zeros(6), 0.0)
@@ -145,8 +165,12 @@ def test_exported_step_carries_the_effects(tmp_path):
         np.testing.assert_array_equal(np.asarray(out), np.asarray(out_ref))
     # G = 3.6 for 0.4 s: the unexplained torque is 76 % built up without the effects, ~0 with them
     # (to the O(dt) of the momentum difference along the motion)
-    assert np.abs(np.asarray(out)[a:b]).max() < 1e-3 * np.abs(np.asarray(out0)[a:b]).max()
-    assert np.abs(np.asarray(out0)[a:b]).max() > 1.0
+    r1, r0 = np.abs(np.asarray(out)[a:b]), np.abs(np.asarray(out0)[a:b])
+    assert r0.max() > 1.0, r0
+    assert r1.max() < 1e-3 * r0.max(), (r1, r0)
+    for kind in sorted(set(fx.REGISTRY) - set(kinds)):
+        with pytest.raises(fx.EffectNotSupported, match=f"{kind}.*fix:"):
+            export_step(base.with_effects(_effect(kind)), None, 500.0)
 
 
 def test_hrc_step_calls_the_given_pieces():
