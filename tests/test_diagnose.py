@@ -96,9 +96,10 @@ def test_add_effect_save_load_loop(tmp_path):
     rep2 = diagnose(m3, data)
     assert rep2.verdict == "nothing beyond noise", rep2.text()
     assert max(rep2.comparison["rms"]) < 0.5 * max(rep.comparison["rms"])
-    paths = rep.figures(tmp_path / "fig")
-    assert all(p.stat().st_size < 200_000 for p in paths)
-    rep.save(tmp_path / "rep")
+    from urhrc.report.diagnose import diagnosis_figures, write_diagnosis
+    paths = diagnosis_figures(rep, tmp_path / "fig")
+    assert len(paths) >= 4 and all(0 < p.stat().st_size < 200_000 for p in paths)
+    write_diagnosis(rep, tmp_path / "rep")
     assert (tmp_path / "rep" / "diagnosis.md").exists() and (tmp_path / "rep" / "diagnosis.json").exists()
 
 

@@ -175,3 +175,22 @@ def test_sweep_grid_and_pareto(tmp_path):
     assert sw.pareto(pts).tolist() == [3, 0, 1]
     g = sw.gains_at({"G": 5.0, "r_th": 4.0})
     assert g["G"] == [5.0] * 6 and g["r_th"] == 4.0 and g["norm_on"] == 4.0
+
+
+def test_write_sweep_files(tmp_path):
+    """The sweep's files (urhrc.report.tune): JSON with the Pareto front of (false alarms, median
+    delay), one CSV row per point with its front flag, the front as Markdown, a PNG; NaN -> null."""
+    import csv
+    import json
+    from urhrc.report.tune import write_sweep
+    m = lambda fa, d: {"detection_rate": 1.0, "false_alarms_per_hour": fa, "delay_median_ms": d,  # noqa: E731
+                       "delay_p95_ms": float("nan"), "isolation_accuracy": 1.0}
+    res = [{"point": {"G": 1.0}, "metrics": m(1.0, 5.0)}, {"point": {"G": 2.0}, "metrics": m(2.0, 2.0)},
+           {"point": {"G": 3.0}, "metrics": m(3.0, 3.0)}]
+    paths = write_sweep(res, tmp_path / "sw", {"grid": "G=1:3:3"})
+    doc = json.loads((tmp_path / "sw" / "results.json").read_text())
+    assert sorted(doc["pareto"]) == [0, 1] and doc["results"][0]["metrics"]["delay_p95_ms"] is None
+    rows = list(csv.DictReader(open(paths["csv"])))
+    assert [r["pareto"] for r in rows] == ["1", "1", "0"]
+    assert (tmp_path / "sw" / "pareto.png").stat().st_size > 1000
+    assert "| 2 |" in (tmp_path / "sw" / "summary.md").read_text()

@@ -24,11 +24,10 @@ from .candidates import Candidate, candidates
 from .compare import compare, context, noise_floor
 from .hidden import hidden_effect_case
 from .refit import add_effect, before_after, load_model, save_model
-from .report import Finding, Report, before_after_figure, before_after_table, finding_from
+from .report import Finding, Report, finding_from
 
 __all__ = ["diagnose", "add_effect", "save_model", "load_model", "before_after", "Report",
-           "Finding", "hidden_effect_case", "candidates", "Candidate", "check_input",
-           "before_after_table", "before_after_figure"]
+           "Finding", "hidden_effect_case", "candidates", "Candidate", "check_input"]
 
 MIN_SAMPLES = 300
 MIN_DURATION = 5.0

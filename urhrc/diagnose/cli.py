@@ -36,7 +36,8 @@ def main_diagnose(argv=None) -> int:
                     help="seconds dropped at both ends of each recording")
     a = ap.parse_args(argv)
     from .. import io
-    from . import add_effect, before_after, before_after_figure, before_after_table, diagnose, save_model
+    from . import add_effect, before_after, diagnose, save_model
+    from ..report.diagnose import before_after_figure, before_after_table, write_diagnosis
     from ..model.store import effect_from_spec
     try:                                  # every input checked before anything is computed or written
         model = _robot(a.robot)
@@ -79,7 +80,7 @@ def main_diagnose(argv=None) -> int:
     else:
         print(rep.text())
     if rep.ctx is not None:
-        md = rep.save(report_dir)
+        md = write_diagnosis(rep, report_dir)
         if not a.json:
             print(f"report: {md}")
     return 0 if rep.verdict != "bad input" else 1

@@ -191,7 +191,7 @@ def context(robot, data, cutoff: float | None = None) -> Context:
 # ------------------------------------------------------------------ comparison
 
 
-def _binned(x, y, bins=15):
+def binned(x, y, bins=15):
     """Mean of y in quantile bins of x: (centres, means)."""
     qs = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
     if len(qs) < 3:

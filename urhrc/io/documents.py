@@ -21,6 +21,8 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["DocumentError", "canonical", "sha256", "model_file", "read_json", "write_json",
            "read_model_document", "write_model_document", "MODEL_FORMAT", "MODEL_VERSION"]
 
@@ -32,6 +34,24 @@ MODEL_FILENAME = "robot.json"
 
 class DocumentError(ValueError):
     """A model, gains or step file that is missing, of the wrong kind, too new or corrupt."""
+
+
+def jsonable(x):
+    """``x`` with numpy scalars and arrays as Python numbers and lists, dict keys as strings, and
+    NaN / inf as ``None`` (JSON has no NaN): what every JSON file urhrc writes goes through."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    return x
 
 
 def canonical(d) -> bytes:

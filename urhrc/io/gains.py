@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .documents import DocumentError, read_json, write_json
+from .documents import DocumentError, jsonable, read_json, write_json
 
 __all__ = ["SCHEMA", "META", "GainsError", "validate", "load", "save", "resolve", "paper", "FORMAT", "VERSION"]
 
@@ -175,22 +175,8 @@ def resolve(gains, n: int = 6) -> dict:
     return validate(dict(gains), n)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating):
-        return float(x)
-    return x
-
-
 def save(path, gains: dict, n: int = 6) -> Path:
     """Validate and write a gains file (``created`` filled in if absent); returns the path."""
     g = validate(dict(gains), n)
     g.setdefault("created", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
-    return write_json(path, _jsonable(g))
+    return write_json(path, jsonable(g))

@@ -116,8 +116,8 @@ def save_model(robot: Robot, path, provenance: dict | None = None) -> Path:
       provenance: JSON-able information stored beside it (how it was made; not hashed).
     """
     from ..io.documents import write_model_document
-    from ..io.gains import _jsonable
-    return write_model_document(path, robot_to_dict(robot), UNITS, _jsonable(provenance or {}))
+    from ..io.documents import jsonable
+    return write_model_document(path, robot_to_dict(robot), UNITS, jsonable(provenance or {}))
 
 
 def _read(path, check_hash):

@@ -229,7 +229,6 @@ def _default_log(out, robot_spec):
 
 
 def _sim_report(backend, log, fig):
-    import numpy as np
     from .. import io
     from .simbackend import FIG14_PHASES, phase_summary
     ds = io.load(log)
@@ -242,41 +241,9 @@ def _sim_report(backend, log, fig):
         if ph:
             print(f"{name:10s} {a:4.0f}-{b:<4.0f}s: EE position change {ph['dp_mm']:5.2f} mm, orientation change "
                   f"{ph['rot_deg']:5.1f} deg, contact {'yes' if ph['contact'] else 'no '}, isolated link {ph['link']}")
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    t = ds.t
-    fig_, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
-    n = min(len(H["t"]), len(t))
-    for k, c in enumerate("xyz"):
-        ax[0].plot(H["t"][:n], H["p_true"][:n, k], label=f"p_{c}")
-    ax[0].set_ylabel("EE position [m]")
-    for k in range(6):
-        ax[1].plot(t, ds.q[:, k], label=f"q{k + 1}")
-    ax[1].set_ylabel("joints [rad]")
-    for k, c in enumerate("xyz"):
-        ax[2].plot(H["t"][:n], H["f_true"][:n, k], label=f"f_{c}")
-    ax[2].set_ylabel("operator force on part [N]")
-    for k in range(6):
-        ax[3].plot(t, lab["r"][:, k], label=f"r{k + 1}")
-    c = lab["contact"].astype(bool)
-    ax[3].fill_between(t, 0, 1, where=c, color="r", alpha=0.1, transform=ax[3].get_xaxis_transform(), label="contact")
-    ax[3].set_ylabel("residual [N m]")
-    ax[3].set_xlabel("t [s]")
-    for a in ax:
-        a.legend(loc="upper right", ncol=7, fontsize=7)
-        a.grid(alpha=0.3)
-        for (a0, a1), col in zip(FIG14_PHASES.values(), ("C2", "C3", "C4")):
-            a.axvspan(a0, a1, color=col, alpha=0.07)
-    fig_.suptitle("urhrc run (sim): polishing 4-8 s, push 10-15 s, both 16-22 s")
-    fig_.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(fig)), exist_ok=True)
-    from .. import _interrupt
-    with _interrupt.deferred():              # a Ctrl-C leaves no half-written PNG
-        fig_.savefig(fig, dpi=110)
-    plt.close(fig_)
+    from ..report.runtime import fig14_figure
+    fig14_figure(ds, H, FIG14_PHASES, fig)
     print(f"figure: {fig}")
-    _ = np
 
 
 if __name__ == "__main__":

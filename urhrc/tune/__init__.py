@@ -4,7 +4,7 @@ from .gains import (GainsError, PAPER, load_gains, save_gains, validate_gains, p
 from .metrics import compute as compute_metrics, from_traces as metrics_from_traces, table as metrics_table
 from .objective import GainScenario, Problem, problem, closed_loop, replay_data, replay_sums
 from .optimize import tune, evaluate
-from .sweep import parse_grid, run_sweep, write_sweep, pareto
+from .sweep import parse_grid, run_sweep, pareto
 from .regress import regress, make_baseline
 from .sharding import batch_mesh, shard_batch, initialize
 from .cli import main_tune, main_sweep, main_regress

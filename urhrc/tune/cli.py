@@ -229,7 +229,8 @@ def main_sweep(argv=None) -> int:
     with rep:
         with rep.stage("starting JAX"):
             _setup(a)
-            from .sweep import run_sweep, write_sweep
+            from ..report.tune import write_sweep
+            from .sweep import run_sweep
         rep.say(f"{len(pts)} grid points x {a.scenarios} scenarios x {a.duration:g} s at {a.rate:g} Hz")
         try:
             with rep.stage("building the simulated plant, the model and the step"):

@@ -59,20 +59,6 @@ def save_gains(path, gains: dict) -> str:
     return str(path)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return x
-
-
 def apply_overrides(gains: dict, spec: str | None) -> dict:
     """``"G=1.8,kr=0.1"`` -> a copy with those fields set (a scalar fills a vector field)."""
     g = dict(gains)

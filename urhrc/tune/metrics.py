@@ -26,6 +26,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..io.documents import jsonable  # noqa: F401  (re-exported: metrics files are written through it)
+
 FORCE_BINS = ((5.0, 20.0), (20.0, 40.0), (40.0, 80.0))
 PROFILE_NAMES = {0: "impulse", 1: "ramp", 2: "sustained"}
 
@@ -225,16 +227,3 @@ def table(columns: dict, markdown: bool = True) -> str:
     out = ["".ljust(w) + "".join(n.rjust(cw) for n in names)]
     out += [lab.ljust(w) + "".join(v.rjust(cw) for v in vals) for lab, vals in rows]
     return "\n".join(out)
-
-
-def jsonable(m):
-    """NaN -> None, numpy -> python (for JSON files)."""
-    if isinstance(m, dict):
-        return {str(k): jsonable(v) for k, v in m.items()}
-    if isinstance(m, (list, tuple)):
-        return [jsonable(v) for v in m]
-    if isinstance(m, (float, np.floating)):
-        return None if not np.isfinite(m) else float(m)
-    if isinstance(m, np.integer):
-        return int(m)
-    return m

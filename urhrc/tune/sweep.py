@@ -9,10 +9,7 @@ runs the closed loop on the same scenarios: the gains ride in the scenario rows
 """
 from __future__ import annotations
 
-import csv
 import itertools
-import json
-import os
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +17,7 @@ import numpy as np
 
 from . import objective as ob
 from .gains import PAPER, apply_overrides, paper_gains
-from .metrics import from_traces, jsonable
+from .metrics import from_traces
 
 SWEEPABLE = ("G", "kr", "kp", "r_th", "norm_on", "th_scale", "min_on")
 
@@ -128,52 +125,3 @@ def run_sweep(prob, scen, points: list, *, base: dict | None = None, backend: st
                 k = len(out)
                 say(f"{k}/{len(points)} points, {el:.0f} s, eta {el / k * (len(points) - k):.0f} s")
     return out
-
-
-def write_sweep(results: list, out_dir: str, meta: dict | None = None) -> dict:
-    """``results.json``, ``results.csv``, ``pareto.png`` and ``summary.md`` in ``out_dir``; returns paths."""
-    os.makedirs(out_dir, exist_ok=True)
-    names = list(results[0]["point"])
-    keys = ("detection_rate", "false_alarms_per_hour", "delay_median_ms", "delay_p95_ms", "isolation_accuracy",
-            "false_alarms_per_hour_motion", "false_alarms_per_hour_polishing")
-    P = np.array([[r["metrics"]["false_alarms_per_hour"], r["metrics"]["delay_median_ms"]] for r in results])
-    front = pareto(P)
-    paths = {"json": os.path.join(out_dir, "results.json"), "csv": os.path.join(out_dir, "results.csv"),
-             "png": os.path.join(out_dir, "pareto.png"), "md": os.path.join(out_dir, "summary.md")}
-    with open(paths["json"], "w") as f:
-        json.dump(jsonable({"meta": meta or {}, "pareto": front.tolist(), "results": results}), f, indent=2)
-    with open(paths["csv"], "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(names + list(keys) + ["pareto"])
-        for i, r in enumerate(results):
-            w.writerow([r["point"][k] for k in names] + [r["metrics"].get(k) for k in keys] + [int(i in front)])
-    lines = ["| " + " | ".join(names) + " | det. rate | FA/h | delay p50 [ms] | delay p95 [ms] |",
-             "|" + "---:|" * (len(names) + 4)]
-    for i in front:
-        r = results[i]
-        m = r["metrics"]
-        lines.append("| " + " | ".join(f"{r['point'][k]:.3g}" for k in names)
-                     + f" | {m['detection_rate']:.3f} | {m['false_alarms_per_hour']:.1f} | {m['delay_median_ms']:.0f} | {m['delay_p95_ms']:.0f} |")
-    with open(paths["md"], "w") as f:
-        f.write("# Pareto front: false alarms vs detection delay\n\n" + "\n".join(lines) + "\n")
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        det = np.array([r["metrics"]["detection_rate"] for r in results])
-        sc = ax.scatter(P[:, 0], P[:, 1], c=det, cmap="viridis", s=22)
-        if front.size:
-            ax.plot(P[front, 0], P[front, 1], "r-o", ms=4, lw=1.2, label="Pareto front")
-        fig.colorbar(sc, label="detection rate")
-        ax.set_xlabel("false alarms per hour (contact-free)")
-        ax.set_ylabel("detection delay, median [ms]")
-        ax.set_title("sweep " + ", ".join(names))
-        if front.size:
-            ax.legend()
-        fig.tight_layout()
-        fig.savefig(paths["png"], dpi=120)
-        plt.close(fig)
-    except Exception as e:  # noqa: BLE001 - figures are optional
-        paths["png"] = f"(no figure: {e})"
-    return paths

@@ -1,0 +1,10 @@
+"""matplotlib without a display (the Agg backend), imported only when a figure is drawn."""
+from __future__ import annotations
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (files only, no window)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
