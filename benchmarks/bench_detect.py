@@ -1,20 +1,30 @@
-"""Throughput of ``urhrc detect``: the exported step as one jitted scan vs. the Python-loop replay.
+"""Throughput of ``urhrc detect``: the split scan vs. the step scanned row by row vs. the Python loop.
 
-Same run, same recording, same step (robot, gains, rate):
+Same run, same recordings, same step (robot, gains, rate), timed in alternating blocks:
 
-* ``scan``: :func:`urhrc.detect.core.replay_function` jitted, one call over all rows
-  (compile time reported apart; the row is the best of 3 calls after it);
-* ``scan, vmap B``: B recordings of the same length in one call (``jax.vmap`` of the scan);
+* ``split scan`` (what ``urhrc detect`` runs): :func:`urhrc.detect.core.replay_function`, the
+  step's state-free terms for all rows at once (vmapped in blocks) and a lean ``jax.lax.scan``
+  of its state (residual recursion, stateful effects, detector);
+* ``step scan`` (the old path): :func:`urhrc.detect.core.replay_function_step`, ``update`` itself
+  scanned over the rows;
+* ``split scan, vmap B``: B recordings of the same length in one call;
 * ``loop``: :class:`urhrc.runtime.Loop` ticking the step of ``urhrc export`` (deserialised
-  StableHLO) once per row from Python, as a replay does;
-* the two agree: max |r_scan - r_loop| and the number of rows whose contact flag / link differ.
+  StableHLO) once per row from Python, as a replay does (the reference of the agreement).
 
-Recording: ``collision/ur-20_01_22-push_pose_1.csv`` from the real UR10e data (1,727 rows at
-100 Hz) when present, else a 2,000-row model-made recording at rest. Robot: the committed
-full identification ``data/models/ur10e_full`` (or ``--robot``). Gains: ``data/gains/ur10e_rest.json``
-(or ``--gains``; ``paper`` for the paper's).
+Each scan row reports the compile time (first call) and, after it, ticks/s of the best and the
+median of ``--reps`` calls (wall clock) and of the best call in CPU time of this process (less
+sensitive to other jobs on a shared machine); the load average is printed before and after.
+Agreement: max |r_split - r_other| and the rows whose contact flag / link / reason differ.
 
-    python benchmarks/bench_detect.py [--robot ur10e] [--gains paper] [--batch 32] [--loop-rows 1727]
+Recordings: ``collision/ur-20_01_22-push_pose_1.csv`` of the real UR10e data (1,727 rows at
+100 Hz; else a 2,000-row model-made recording at rest) and a model-made 50 s at 500 Hz (25,000
+rows: all joints moving (0.2 rad sinusoids) with four pushes planted as contact torques,
+measurement noise 0.03 A). ``--memory``: also the 500 Hz recording with friction with memory on
+joints 2 and 3 of the model (the stateful path: its ``model_torques`` runs inside the scan).
+Robot: the committed full identification ``data/models/ur10e_full`` (or ``--robot``). Gains:
+``data/gains/ur10e_rest.json`` (or ``--gains``; ``paper`` for the paper's).
+
+    python benchmarks/bench_detect.py [--robot ur10e] [--gains paper] [--batch 16] [--reps 7] [--memory]
 """
 from __future__ import annotations
 
@@ -34,6 +44,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+KEYS = ("q", "qd", "current", "wrench", "t")
 
 
 def recording(robot):
@@ -55,83 +66,145 @@ def recording(robot):
                                        wrench=np.zeros((N, 6)), t=np.arange(N) * 0.01)
 
 
+def moving(robot, duration=50.0, rate=500.0, seed=0):
+    """Model-made: every joint on a 0.2 rad sinusoid, four pushes (link 3, 30-60 N) as contact
+    torques in the currents (``i = (M qdd + C qd + g + tau_f - tau_c) / K`` + noise)."""
+    import jax.numpy as jnp
+    from urhrc.detect.synthetic import push_profile
+    from urhrc.model.dynamics import motor_currents
+    from urhrc.model.kinematics import point_jacobian
+    N = int(round(duration * rate))
+    t = np.arange(N) / rate
+    q0 = np.array([-0.28, -1.95, -1.67, -1.53, 0.99, 0.39])
+    w = 2 * np.pi * np.array([0.11, 0.07, 0.13, 0.17, 0.19, 0.23])
+    q = q0 + 0.2 * np.sin(w * t[:, None])
+    qd = 0.2 * w * np.cos(w * t[:, None])
+    qdd = -0.2 * w ** 2 * np.sin(w * t[:, None])
+    cur = np.asarray(jax.jit(jax.vmap(lambda a, b, c: motor_currents(robot, a, b, c)))(q, qd, qdd))
+    Jc = jax.jit(jax.vmap(lambda x: point_jacobian(robot, x, 3, jnp.asarray([-0.2, 0.0, 0.05]))[:3]))
+    tau_c = np.zeros_like(cur)
+    for t0, f in ((8.0, 40.0), (19.0, 60.0), (31.0, 30.0), (42.0, 50.0)):
+        u = push_profile(t, t0, 0.25, 0.6, 0.12)
+        k = u > 0
+        tau_c[k] += u[k, None] * np.einsum("nij,i->nj", np.asarray(Jc(q[k])), np.array([0.0, 0.3 * f, -f]))
+    cur = cur - tau_c / np.asarray(robot.drive_gain)
+    cur = cur + 0.03 * np.random.default_rng(seed).standard_normal(cur.shape)
+    return dict(q=q, qd=qd, current=cur, wrench=np.zeros((N, 6)), t=t)
+
+
+def _time(fns: dict, args: dict, reps: int) -> dict:
+    """Compile (first call) then ``reps`` rounds of one call each, alternating: {name: stats}."""
+    out, res = {}, {}
+    for k, f in fns.items():
+        t0, c0 = time.perf_counter(), time.process_time()
+        res[k] = jax.block_until_ready(f(*args[k]))
+        out[k] = dict(compile=time.perf_counter() - t0, compile_cpu=time.process_time() - c0, wall=[], cpu=[])
+    for _ in range(reps):
+        for k, f in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            jax.block_until_ready(f(*args[k]))
+            out[k]["wall"].append(time.perf_counter() - t0)
+            out[k]["cpu"].append(time.process_time() - c0)
+    for k in out:
+        out[k]["result"] = {n: np.asarray(v) for n, v in res[k].items()}
+    return out
+
+
+def _agree(a: dict, b: dict, L=None) -> str:
+    L = L or len(a["r"])
+    dr = float(np.max(np.abs(np.asarray(a["r"])[:L] - np.asarray(b["r"])[:L])))
+    d = {k: int(np.sum(np.asarray(a[k])[:L] != np.asarray(b[k])[:L])) for k in ("contact", "link") if k in b}
+    if "reason" in b:
+        d["reason"] = int(np.sum(np.asarray(a["reason"])[:L] != np.asarray(b["reason"])[:L]))
+    return f"max |dr| = {dr:.1e} N m, " + ", ".join(f"{k} differs on {v} rows" for k, v in d.items())
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default=os.path.join(ROOT, "data", "models", "ur10e_full"))
     ap.add_argument("--gains", default=os.path.join(ROOT, "data", "gains", "ur10e_rest.json"))
-    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--batch", type=int, default=16, help="recordings of the vmapped row (0: skip)")
+    ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--duration", type=float, default=50.0, help="of the 500 Hz recording [s] (0: skip)")
+    ap.add_argument("--memory", action="store_true", help="also a model with friction with memory")
     ap.add_argument("--loop-rows", type=int, default=None, help="rows for the loop replay (default: all)")
     args = ap.parse_args(argv)
+    import json
     from urhrc.detect import core
     from urhrc.hrc import Measurement
     from urhrc.runtime.export import export_step
     from urhrc.runtime.loop import Loop
-    import json
     gdict = {} if args.gains == "paper" else json.load(open(args.gains))
+    gdict = {k: v for k, v in gdict.items() if not k.startswith("_")}
     robot, gains, extra = core.resolve(args.robot, gdict)
     what, a = recording(robot)
     rate = core.recording_rate(a["t"])
     N = a["t"].shape[0]
-    keys = ("q", "qd", "current", "wrench", "t")
-    rows = []
-    # --- scan
-    run = core.replay_function(robot, gains, rate, extra)
-    f = jax.jit(run)
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(f(*[a[k] for k in keys]))
-    t_compile = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(f(*[a[k] for k in keys]))
-        best = min(best, time.perf_counter() - t0)
-    rows.append(("scan (jit, 1 recording)", N, best, t_compile))
-    # --- scan, vmapped over B copies
-    B = args.batch
-    fb = jax.jit(jax.vmap(run))
-    ab = [np.broadcast_to(a[k], (B,) + a[k].shape).copy() for k in keys]
-    t0 = time.perf_counter()
-    jax.block_until_ready(fb(*ab))
-    tcb = time.perf_counter() - t0
-    bb = np.inf
-    for _ in range(2):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fb(*ab))
-        bb = min(bb, time.perf_counter() - t0)
-    rows.append((f"scan, vmap over {B} recordings", B * N, bb, tcb))
+    print(f"bench_detect: robot {robot.name} ({os.path.basename(str(args.robot))}), float64, gains "
+          f"{os.path.basename(args.gains)}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), "
+          f"jax {jax.__version__} on {jax.default_backend()}; {_load()}", flush=True)
+    table = []
+
+    def bench(label, rob, arrays, rate_):
+        r_, g_, e_ = core.resolve(rob, gdict)
+        fns = {"split scan": jax.jit(core.replay_function(r_, g_, rate_, e_)),
+               "step scan (old)": jax.jit(core.replay_function_step(r_, g_, rate_, e_))}
+        x = [arrays[k] for k in KEYS]
+        st = _time(fns, {k: x for k in fns}, args.reps)
+        n = arrays["t"].shape[0]
+        for k, v in st.items():
+            table.append((label, k, n, v))
+        print(f"  {label}: split vs step scan: {_agree(st['split scan']['result'], st['step scan (old)']['result'])}; "
+              f"{_load()}", flush=True)
+        return st
+
+    st = bench(f"{what}, {rate:.4g} Hz", robot, a, rate)
+    out = st["split scan"]["result"]
+    if args.batch:
+        B = args.batch
+        fb = jax.jit(jax.vmap(core.replay_function(robot, gains, rate, extra)))
+        ab = [np.broadcast_to(a[k], (B,) + a[k].shape).copy() for k in KEYS]
+        sb = _time({"split scan, vmap": fb}, {"split scan, vmap": ab}, max(2, args.reps // 3))
+        table.append((f"{what}, {rate:.4g} Hz", f"split scan, vmap over {B} recordings", B * N, sb["split scan, vmap"]))
+    if args.duration:
+        syn = moving(robot, args.duration)
+        bench(f"model-made moving {args.duration:g} s, 500 Hz", robot, syn, 500.0)
+        if args.memory:
+            from urhrc.model import effects as fx
+            rm = robot.replace(effects=(fx.make("memory_friction", joint=1, fh=0.6, delta=0.002, alpha=40.0),
+                                        fx.make("memory_friction", joint=2, fh=0.3, delta=0.002, alpha=40.0)))
+            bench(f"model-made moving {args.duration:g} s, 500 Hz, memory friction j2, j3", rm, syn, 500.0)
     # --- Python loop through runtime.Loop with the exported step
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        st = export_step(robot, gains, rate)
+        stp = export_step(robot, gains, rate)
     L = min(N, args.loop_rows or N)
-    loop = Loop(st, None)
+    loop = Loop(stp, None)
     m = lambda k: Measurement(t=float(a["t"][k]), q=a["q"][k], qd=a["qd"][k], current=a["current"][k],  # noqa: E731
                               wrench=a["wrench"][k], wrench_valid=True)
     loop.start(m(0))
-    r_loop = np.zeros((L, robot.n))
-    c_loop = np.zeros(L, bool)
-    l_loop = np.zeros(L, int)
+    ref = dict(r=np.zeros((L, robot.n)), contact=np.zeros(L, bool), link=np.zeros(L, int), reason=np.zeros(L, int))
     loop.tick(m(1))                          # warm (compile of the deserialised step)
     loop.start(m(0))
     t0 = time.perf_counter()
     for k in range(1, L):
         info = loop.tick(m(k)).info
-        r_loop[k], c_loop[k], l_loop[k] = info["r"], info["contact"], info["link"]
+        ref["r"][k], ref["contact"][k], ref["link"][k], ref["reason"][k] = (info["r"], info["contact"], info["link"],
+                                                                            info["reason"])
     t_loop = time.perf_counter() - t0
-    rows.append(("loop (runtime.Loop.tick, exported step)", L - 1, t_loop, float("nan")))
-    r_s = np.asarray(out["r"])[:L]
-    dr = float(np.max(np.abs(r_s - r_loop)))
-    dc = int(np.sum(np.asarray(out["contact"])[:L] != c_loop))
-    dl = int(np.sum(np.asarray(out["link"])[:L] != l_loop))
-    print(f"bench_detect: {what}, robot {robot.name} ({os.path.basename(str(args.robot))}), {rate:.4g} Hz, float64, "
-          f"gains {os.path.basename(args.gains)}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), jax {jax.__version__} "
-          f"on {jax.default_backend()}")
-    print(f"| path | ticks | time [s] | ticks/s | compile [s] |")
-    print(f"|---|---:|---:|---:|---:|")
-    for name, n, t, c in rows:
-        print(f"| {name} | {n} | {t:.4f} | {n / t:,.0f} | {c:.1f} |")
-    print(f"scan / loop speed-up (1 recording): {(N / best) / ((L - 1) / t_loop):.0f}x; agreement over {L} rows: "
-          f"max |r_scan - r_loop| = {dr:.2e} N m, contact differs on {dc} rows, link on {dl}")
+    print(f"\n| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, k, n, v in table:
+        print(f"| {label} | {k} | {n} | {n / min(v['wall']):,.0f} | {n / float(np.median(v['wall'])):,.0f} | "
+              f"{n / min(v['cpu']):,.0f} | {v['compile']:.1f} |")
+    print(f"| {what}, {rate:.4g} Hz | loop (runtime.Loop.tick, exported step) | {L - 1} | {(L - 1) / t_loop:,.0f} | - | - | - |")
+    sp = st["split scan"]
+    print(f"\nsplit scan / loop (1 recording): {(N / min(sp['wall'])) / ((L - 1) / t_loop):.0f}x; split vs loop over "
+          f"{L} rows: {_agree(out, ref, L)}; {_load()}")
     return 0
 
 

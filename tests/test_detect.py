@@ -152,15 +152,37 @@ def test_motion_raises_the_threshold():
 
 
 # ------------------------------------------------------------------ the scan is the exported step
+# The scan evaluates the step's own functions re-arranged (the state-free terms of all rows
+# vmapped, then a lean scan of the state), so it differs from the step ticked row by row only
+# by float64 rounding: other kernels sum M qd, J^T F and the dynamics terms in another order,
+# a few ulp of |beta| <= ~300 N m per row, i.e. <= ~1e-13 N m; the residual recursion contracts
+# (|1 - a| < 1), so the difference does not grow over a recording (observed <= 3e-14 N m).
+# ATOL is 1000 x that and 1e-10 of the smallest threshold (1 N m): flags and links must agree on
+# every row (a residual within 1e-13 N m of a threshold is not met in these data).
+ATOL = 1e-10
+
+
+def _rejections(a):
+    """Rows the step must reject or resynchronise on: non-finite q and current, a stale time
+    stamp, a gap longer than max_gap (0.1 s). Returns the rows' reason codes."""
+    a = {k: np.array(v, copy=True) for k, v in a.items()}
+    a["q"][220, 2] = np.nan
+    a["current"][221, 0] = np.inf
+    a["t"][300:] += 0.3                          # gap: resync at row 300
+    a["t"][260] = a["t"][259]                    # stale
+    return a
+
+
 @pytest.mark.slow
 def test_scan_equals_exported_step_in_the_loop(robot):      # two compilations: ~40 s CPU
-    from urhrc.hrc import Measurement
+    from urhrc.hrc import GAP, NONFINITE, STALE, Measurement
     from urhrc.runtime.export import export_step
     from urhrc.runtime.loop import Loop
     a = at_rest(robot)                            # 1500 rows: the scan shares its compilation
     L = 400                                       # rows ticked through the loop
     tau = contact_torque(robot, Q0, 3, [-0.2, 0.0, 0.05], [0.0, 0.0, -60.0])
     a, _ = plant_push(a, robot, 1.0, 3, [-0.2, 0.0, 0.05], [0.0, 0.0, -60.0])
+    a = _rejections(a)
     assert np.abs(tau).max() > 10
     out = detect(str(MODEL), a, _gains_file())    # every detector setting of ur10e_rest is exported
     with warnings.catch_warnings():
@@ -170,15 +192,63 @@ def test_scan_equals_exported_step_in_the_loop(robot):      # two compilations: 
     m = lambda k: Measurement(t=float(a["t"][k]), q=a["q"][k], qd=a["qd"][k], current=a["current"][k],  # noqa: E731
                               wrench=a["wrench"][k], wrench_valid=True)
     loop.start(m(0))
-    r, c, lk = [], [], []
+    r, c, lk, why = [], [], [], []
     for k in range(1, L):
         info = loop.tick(m(k)).info
         r.append(np.array(info["r"]))
         c.append(info["contact"])
         lk.append(info["link"])
-    np.testing.assert_allclose(out["r"][1:L], np.array(r), atol=1e-9)
+        why.append(info["reason"])
+    np.testing.assert_allclose(out["r"][1:L], np.array(r), rtol=0, atol=ATOL)
     assert np.array_equal(out["contact"][1:L], np.array(c)) and np.array_equal(out["link"][1:L], np.array(lk))
+    assert np.array_equal(out["reason"][1:L], np.array(why))
+    assert [why[k - 1] for k in (220, 221, 260, 300)] == [NONFINITE, NONFINITE, STALE, GAP]
     assert out["contact"][:L].any()
+
+
+@pytest.mark.slow
+def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # two compilations: ~25 s CPU
+    """The stateful path (friction with memory carried in the lean scan) against ``update`` of
+    the exported step's :class:`HRCStep` jitted and called once per row; moving, with rejections."""
+    import jax
+    from urhrc.hrc import Measurement
+    from urhrc.model import effects as fx
+    from urhrc.runtime.export import build_hrc_step
+    rob = robot.replace(effects=(fx.make("memory_friction", joint=1, fh=0.6, delta=0.002, alpha=40.0),
+                                 fx.make("backlash", joint=3, fb=0.3, beta=0.003, alpha=40.0)))
+    assert fx.has_state(rob)
+    L = 320
+    t = np.arange(L) / RATE
+    w = 2 * np.pi * np.array([0.7, 0.5, 0.9, 0.3, 0.4, 0.6])
+    q = Q0 + 0.05 * np.sin(w * t[:, None])                      # reversals: the memory states switch
+    qd = 0.05 * w * np.cos(w * t[:, None])
+    rng = np.random.default_rng(1)
+    cur = np.asarray(jax.vmap(lambda x: _gravity_current(rob, x))(q)) + 0.05 * rng.standard_normal((L, 6))
+    a = _rejections(dict(q=q, qd=qd, current=cur, wrench=np.zeros((L, 6)), t=t))
+    r_, g_, e_ = core.resolve(rob, _gains_file())
+    out = jax.jit(core.replay_function(r_, g_, RATE, e_))(*[a[k] for k in ("q", "qd", "current", "wrench", "t")])
+    step, _ = build_hrc_step(r_, g_, RATE)
+    params = core.step_params(step, g_, e_, 6)
+    upd = jax.jit(lambda s, m: step.update(s, m, params, now=m.t))
+    s = step.init(a["q"][0], a["qd"][0], t0=a["t"][0], wrench=a["wrench"][0][None, :], params=params)
+    r, c, lk, why, fxs = [], [], [], [], []
+    for k in range(1, L):
+        s, _, info = upd(s, Measurement(t=a["t"][k], q=a["q"][k], qd=a["qd"][k], current=a["current"][k],
+                                        wrench=a["wrench"][k], wrench_valid=True))
+        r.append(np.asarray(info["r"]))
+        c.append(bool(info["contact"]))
+        lk.append(int(info["link"]))
+        why.append(int(info["reason"]))
+        fxs.append(float(s.residual.effects[0].w))
+    np.testing.assert_allclose(np.asarray(out["r"])[1:], np.array(r), rtol=0, atol=ATOL)
+    assert np.array_equal(np.asarray(out["contact"])[1:], c) and np.array_equal(np.asarray(out["link"])[1:], lk)
+    assert np.array_equal(np.asarray(out["reason"])[1:], why) and sorted(set(why)) == [0, 1, 2, 5]
+    assert np.ptp(fxs) > 1.5                      # the Dahl state swung between -1 and +1 (reversals)
+
+
+def _gravity_current(robot, q):
+    from urhrc.model.dynamics import gravity
+    return gravity(robot, q) / jnp.asarray(robot.drive_gain)
 
 
 # ------------------------------------------------------------------ planted pushes (model-made)

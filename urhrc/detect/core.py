@@ -5,10 +5,30 @@
     run(q (N, n), qd (N, n), current (N, n), wrench (N, 6), t (N,)) -> dict of (N, ...) arrays
 
 that initialises the step of :func:`urhrc.runtime.export.build_hrc_step` on row 0 (tare on
-row 0's wrench, like ``urhrc run``) and applies ``update`` to rows 1..N-1 in one scan; row 0
-reports the initial state (r = 0, no contact). The step is exactly the one ``urhrc export``
-compiles, with its detection parameters built from the same gains by
+row 0's wrench, like ``urhrc run``) and applies its ``update`` to rows 1..N-1; row 0 reports the
+initial state (r = 0, no contact). The step is exactly the one ``urhrc export`` compiles, with
+its detection parameters built from the same gains by
 :func:`urhrc.hrc.detection.detection_params_from_gains` (as ``build_hrc_step`` does).
+
+The update is evaluated re-arranged, with the step's own functions, in two parts:
+
+1. state-free, every row at once (``jax.vmap``, in blocks of :data:`ROW_BLOCK` rows): input sanitising
+   (:func:`~urhrc.hrc.step.sanitise`), ``M, C^T qd, g, J`` (:func:`~urhrc.hrc.step.step_kinematics`),
+   ``tau_e`` of eq. (2) (:func:`~urhrc.hrc.step.ft_joint_torque`, bias tared on row 0),
+   ``p = M qd``, ``tau = K i`` and friction eq. (23) with the model's stateless effects
+   (:func:`~urhrc.hrc.residual.model_torques`), ``beta`` of eq. (3)
+   (:func:`~urhrc.hrc.residual.residual_beta`) and the load ``K i``;
+2. a lean ``jax.lax.scan`` carrying only the state: the input checks against the last accepted
+   time (:func:`~urhrc.hrc.step.admit`), the residual recursion of eq. (3)/(4)
+   (:func:`~urhrc.hrc.residual.residual_recursion`), stateful effects (friction with memory,
+   backlash: their ``model_torques`` runs in the scan when the robot has any) and the detector
+   (:func:`~urhrc.hrc.detection.detection_update`), with the step's accept/resync selections;
+   its carry and its per-row output are each one flat float64 vector (bool and int32 exact).
+
+The admittance law (eq. (5)) is not evaluated: ``detect`` reports no command, and the command
+feeds nothing the residual or the detector reads. Same numbers as ``update`` ticked row by row
+to float64 rounding (``tests/test_detect.py``); :func:`replay_function_step` scans ``update``
+itself (the reference, and the old path of ``benchmarks/bench_detect.py``).
 
 No files, no clocks: the CLI (``urhrc.detect.cli``) does I/O.
 """
@@ -55,8 +75,135 @@ def step_params(step, gains: dict, extra: dict, n: int):
     return step.params._replace(detection=det)
 
 
+#: rows per vmapped block of the state-free part; iterations unrolled per step of the lean scan
+ROW_BLOCK, SCAN_UNROLL = 1024, 1
+
+
+def _blocked_vmap(f, xs):
+    """``jax.vmap(f)(*xs)`` evaluated ROW_BLOCK rows at a time (the last row repeated up to a whole
+    block, then dropped): the terms of a block stay in cache on a CPU. Same numbers per row."""
+    import jax
+    import jax.numpy as jnp
+    N = xs[0].shape[0]
+    B = ROW_BLOCK
+    if not B or N <= B:
+        return jax.vmap(f)(*xs)
+    nb = -(-N // B)
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], nb * B - N, axis=0)]).reshape((nb, B) + x.shape[1:])  # noqa: E731
+    out = jax.lax.map(lambda blk: jax.vmap(f)(*blk), tuple(pad(x) for x in xs))
+    return jax.tree_util.tree_map(lambda y: y.reshape((nb * B,) + y.shape[2:])[:N], out)
+
+
 def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
-    """A jittable ``run(q, qd, current, wrench, t) -> dict`` (see the module docstring).
+    """A jittable ``run(q, qd, current, wrench, t) -> dict`` (see the module docstring): the step's
+    state-free terms for all rows at once, then a lean scan over its state.
+
+    Args:
+      robot: :class:`urhrc.Robot`. gains: resolved (``resolve_gains``). rate: [Hz].
+      extra: detector keys beyond ``GAINS_SCHEMA`` (:func:`split_gains`).
+
+    Returns:
+      ``run(q, qd, current, wrench, t, params=None)`` (``params``: an
+      :class:`~urhrc.hrc.step.HRCParams` to use instead of the gains', e.g. traced for a sweep;
+      see :func:`step_params`); its dict holds per row: ``r`` (N, n) [N m], ``r_norm`` (N,), ``contact`` (N,)
+      bool, ``link`` (N,) int32 (1..n, 0: none), ``raw`` (N,) bool, ``joint`` (N, n) bool,
+      ``th`` (N, n) the on-thresholds in force [N m], ``baseline`` (N, n) [N m], ``reason``
+      (N,) int32, ``valid`` (N,) bool.
+    """
+    import jax
+    import jax.numpy as jnp
+    from jax.flatten_util import ravel_pytree
+    from ..hrc import Measurement
+    from ..hrc.detection import detection_update, safe_norm, thresholds
+    from ..hrc.residual import model_torques, residual_beta, residual_recursion
+    from ..hrc.step import GAP, OK, _select, admit, ft_joint_torque, sanitise, step_kinematics
+    from ..model import effects as fx
+    from ..model.small import mv
+    from ..runtime.export import build_hrc_step
+    step, robot_m = build_hrc_step(robot, gains, rate)
+    n = robot.n
+    params0 = step_params(step, gains, extra or {}, n)
+    has_bias = gains["ft_bias"] is not None
+    method = gains["method"]
+    dt_nom, max_age, max_gap = 1.0 / float(rate), gains["max_age"], gains["max_gap"]   # as build_hrc_step
+    stateful = fx.has_state(robot_m)          # static: effect states (memory friction) go into the scan
+    K = np.asarray(robot_m.drive_gain)
+
+    def run(q, qd, current, wrench, t, params=None):
+        dt_ = q.dtype
+        params = params0 if params is None else params
+        st0 = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else wrench[0][None, :], params=params)
+        valid = jnp.ones((), bool)
+        gain = jnp.asarray(params.residual.gain, dt_)
+        Kd = jnp.asarray(K, dt_)
+
+        # 1. state-free terms of update, every row at once
+        def row(tk, qk, qdk, ik, wk):
+            tk, finite, qk, qdk, ik, wk = sanitise(Measurement(t=tk, q=qk, qd=qdk, current=ik, wrench=wk,
+                                                               wrench_valid=valid), dt_)
+            M, ctq, g, _, _, Rs, Js = step_kinematics(robot_m, qk, qdk)
+            _, tau_e = ft_joint_torque(wk, robot_m, Rs, Js, params.ft, st0.ft_bias)
+            terms = dict(t=tk, finite=finite, qd=qdk, p=mv(M, qdk), load=Kd * ik)   # p = M qd; K i (eq. (6))
+            if stateful:
+                terms.update(q=qk, current=ik, ctq=ctq, g=g, tau_e=tau_e)
+            else:
+                tau, tau_f, _ = model_torques(robot_m, st0.residual.effects, tk, qk, qdk, ik, dt_nom)
+                terms["beta"] = residual_beta(ctq, g, tau_f, tau, tau_e)
+            return terms
+
+        rows = _blocked_vmap(row, (t[1:], q[1:], qd[1:], current[1:], wrench[1:]))
+
+        # 2. the lean scan: residual recursion, stateful effects and the detector
+        def report(r, det, reason):                # what a row reports of the state (as the step's info)
+            return dict(r=r, contact=det.contact, link=det.link, joint=det.joint, norm=det.norm,
+                        baseline=det.baseline, motion=det.motion, reason=reason)
+
+        # one flat carry and one flat row of output (bool and int32 are exact in float64): fewer
+        # small buffers per iteration, which is what a scan of small ops costs on a CPU
+        c0 = (st0.residual.r, st0.residual.p, st0.t, st0.residual.effects, st0.detection)
+        flat0, unravel = ravel_pytree(c0)
+        unravel_y = ravel_pytree(report(st0.residual.r, st0.detection, jnp.zeros((), jnp.int32)))[1]
+
+        def body(cf, x):
+            r_prev, p_prev, t_prev, fx_state, det = unravel(cf)
+            reason, dt_meas = admit(x["t"], x["finite"], valid, t_prev, dt_nom, max_age, max_gap, now=x["t"])
+            ok = reason == OK
+            resync = ok | (reason == GAP)          # a gap re-anchors the momentum and the clock
+            dts = jnp.where(ok, dt_meas, dt_nom)
+            if stateful:
+                tau, tau_f, fx_new = model_torques(robot_m, fx_state, x["t"], x["q"], x["qd"], x["current"], dts)
+                beta = residual_beta(x["ctq"], x["g"], tau_f, tau, x["tau_e"])
+                fx_state = _select(ok, fx_new, fx_state)
+            else:
+                beta = x["beta"]
+            r = jnp.where(ok, residual_recursion(r_prev, p_prev, x["p"], beta, dts, gain, method), r_prev)
+            p_prev = jnp.where(resync, x["p"], p_prev)
+            t_prev = jnp.where(resync, x["t"], t_prev)
+            det_new, _ = detection_update(det, r, x["qd"], dts, params.detection, load=x["load"])
+            det = _select(ok, det_new, det)
+            return ravel_pytree((r, p_prev, t_prev, fx_state, det))[0], ravel_pytree(report(r, det, reason))[0]
+
+        _, yf = jax.lax.scan(body, flat0, rows, unroll=SCAN_UNROLL)
+        ys = jax.vmap(unravel_y)(yf)
+        # per-row reports of the state (as the step's info), every row at once
+        d0 = st0.detection
+        P = params.detection
+        ys["th"] = jax.vmap(lambda m, v: thresholds(P, d0._replace(motion=m), v))(ys["motion"], qd[1:])
+        out = dict(r=ys["r"], r_norm=jax.vmap(safe_norm)(ys["r"]), contact=ys["contact"], link=ys["link"],
+                   raw=ys["joint"].any(axis=-1) | ys["norm"], joint=ys["joint"], th=ys["th"],
+                   baseline=ys["baseline"], reason=ys["reason"], valid=ys["reason"] == OK)
+        first = dict(r=st0.residual.r, r_norm=jnp.zeros((), dt_), contact=d0.contact, link=d0.link,
+                     raw=jnp.zeros((), bool), joint=d0.joint, th=thresholds(P, d0, qd[0]),
+                     baseline=d0.baseline, reason=jnp.zeros((), jnp.int32), valid=jnp.ones((), bool))
+        return {k: jnp.concatenate([jnp.asarray(first[k]).astype(out[k].dtype)[None], out[k]]) for k in out}
+
+    return run
+
+
+def replay_function_step(robot, gains: dict, rate: float, extra: dict | None = None):
+    """:func:`replay_function` evaluated as the step itself: ``update`` scanned row by row (the
+    reference of the re-arrangement, and the old path; ~3x slower on a CPU). Same signature and
+    outputs.
 
     Args:
       robot: :class:`urhrc.Robot`. gains: resolved (``resolve_gains``). rate: [Hz].
@@ -143,7 +290,7 @@ def dataset_arrays(ds, dtype=np.float64) -> dict:
 def padded(arrays: dict, block: int = 1024) -> tuple[dict, int]:
     """``arrays`` padded to ``block`` x a power of two rows (the last row repeated, time going on at
     the median step), so that recordings of similar length share one compiled scan (a compilation
-    takes ~30 s on 2 cores, a scan of 8192 rows ~0.3 s); returns the padded arrays and the true
+    takes 10-20 s on 2 cores, a scan of 8192 rows ~0.04 s); returns the padded arrays and the true
     row count. The scan is causal: padding changes no real row."""
     N = arrays["t"].shape[0]
     M = block

@@ -103,6 +103,61 @@ def _select(ok, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(ok, x, y), a, b)
 
 
+# The state-free pieces of one tick, module-level so that a whole recording can evaluate them for
+# all rows at once (``urhrc.detect.core``: vmap over rows, then a lean scan over the state). The
+# step below calls exactly these.
+def step_kinematics(robot, q, qd):
+    """Model terms of one tick at the measured ``(q, qd)`` (n,) [rad, rad/s] (no state).
+
+    Returns:
+      ``(M (n, n), C^T qd (n,) [N m], g (n,) [N m], J_flange (6, n), T_flange (4, 4),
+      R_sensor (3, 3) sensor axes in base axes, J_sensor (6, n))``.
+    """
+    M, ctq, g, Jf, Tf = dynamics_terms(robot, q, qd, flange_pose=True)
+    Ts_R = mm(Tf[:3, :3], jnp.asarray(robot.sensor, q.dtype)[:3, :3])
+    Js = ftm.sensor_jacobian(Jf, Tf, robot)
+    return M, ctq, g, Jf, Tf, Ts_R, Js
+
+
+def ft_joint_torque(w_raw, robot, R_sensor, J_sensor, cal: ftm.FTCalibration, bias):
+    """Eq. (2): the raw F/T reading (6,) [N, N m] less ``bias`` (6,) and the tool weight, in base
+    axes, and its joint torque: ``(f_e (6,) [N, N m], tau_e = J_s^T f_e (n,) [N m])``."""
+    w_s = ftm.compensate(w_raw, robot, R_sensor, cal, bias=bias)
+    f_e = ftm.to_base(w_s, R_sensor)
+    return f_e, mtv(J_sensor, f_e)
+
+
+def sanitise(meas, dtype):
+    """``(t (), finite () bool, q, qd, current (n,), wrench (6,))`` of a measurement in ``dtype``,
+    non-finite entries set to 0 (``finite``: every field was finite)."""
+    t = jnp.asarray(meas.t, dtype)
+    fields = (meas.q, meas.qd, meas.current, meas.wrench)
+    finite = jnp.isfinite(t) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in fields]))
+    clean = lambda x: jnp.where(jnp.isfinite(x), x, 0.0).astype(dtype)  # noqa: E731
+    q, qd, cur, w_raw = (clean(jnp.asarray(x)) for x in fields)
+    return t, finite, q, qd, cur, w_raw
+
+
+def admit(t, finite, wrench_valid, t_prev, dt_nom: float, max_age: float, max_gap: float, now=None):
+    """The input checks of one tick: ``(reason () int32 (see REASONS), dt_meas () [s])``.
+
+    Args:
+      t: () time stamp [s]; finite: () bool (from :func:`sanitise`); wrench_valid: () bool;
+      t_prev: () time of the last accepted measurement [s] (-inf: none); dt_nom: [s] the
+      interval assumed before the first; max_age, max_gap: [s]; now: () [s] or None.
+    """
+    dtype = t.dtype
+    have_prev = jnp.isfinite(t_prev)
+    dt_meas = jnp.where(have_prev, t - t_prev, dt_nom)
+    stale = have_prev & ~(dt_meas > 0)
+    too_old = jnp.zeros((), bool) if now is None else ~((jnp.asarray(now, dtype) - t) <= max_age)
+    missing = ~jnp.asarray(wrench_valid, bool)
+    gap = dt_meas > max_gap
+    reason = jnp.select([~finite, stale, too_old, missing, gap],
+                        [NONFINITE, STALE, TOO_OLD, WRENCH_MISSING, GAP], OK).astype(jnp.int32)
+    return reason, dt_meas
+
+
 def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector | None = None,
              ft: ftm.FTCalibration | None = None, dt: float = 0.002, max_age: float = 0.05,
              max_gap: float = 0.1) -> HRCStep:
@@ -150,10 +205,7 @@ def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector 
     defaults = HRCParams(residual=obs.params, detection=detector.params, admittance=ctrl.params, ft=ft)
 
     def _kin(q, qd):
-        M, ctq, g, Jf, Tf = dynamics_terms(robot, q, qd, flange_pose=True)
-        Ts_R = mm(Tf[:3, :3], jnp.asarray(robot.sensor, q.dtype)[:3, :3])
-        Js = ftm.sensor_jacobian(Jf, Tf, robot)
-        return M, ctq, g, Jf, Tf, Ts_R, Js
+        return step_kinematics(robot, q, qd)
 
     def init(q0, qd0, t0=-jnp.inf, wrench=None, params=None) -> HRCState:
         params = defaults if params is None else params
@@ -174,28 +226,15 @@ def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector 
     def update(state: HRCState, meas, params: HRCParams | None = None, now=None):
         params = defaults if params is None else params
         dtype = state.qd_cmd.dtype
-        t = jnp.asarray(meas.t, dtype)
-        fields = (meas.q, meas.qd, meas.current, meas.wrench)
-        finite = jnp.isfinite(t) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in fields]))
-        have_prev = jnp.isfinite(state.t)
-        dt_meas = jnp.where(have_prev, t - state.t, dt_nom)
-        stale = have_prev & ~(dt_meas > 0)
-        too_old = jnp.zeros((), bool) if now is None else ~((jnp.asarray(now, dtype) - t) <= max_age)
-        missing = ~jnp.asarray(meas.wrench_valid, bool)
-        gap = dt_meas > max_gap
-        reason = jnp.select([~finite, stale, too_old, missing, gap],
-                            [NONFINITE, STALE, TOO_OLD, WRENCH_MISSING, GAP], OK).astype(jnp.int32)
-        ok = reason == OK
         # sanitised inputs: nothing non-finite flows further (keeps gradients clean)
-        clean = lambda x: jnp.where(jnp.isfinite(x), x, 0.0).astype(dtype)
-        q, qd, cur, w_raw = (clean(jnp.asarray(x)) for x in fields)
+        t, finite, q, qd, cur, w_raw = sanitise(meas, dtype)
+        reason, dt_meas = admit(t, finite, meas.wrench_valid, state.t, dt_nom, max_age, max_gap, now)
+        ok = reason == OK
         dts = jnp.where(ok, dt_meas, dt_nom)
 
         M, ctq, g, Jf, Tf, Rs, Js = _kin(q, qd)
         # F/T: remove bias and tool weight, rotate to base axes, tau_e = J_s^T F_e (eq. (2))
-        w_s = ftm.compensate(w_raw, robot, Rs, params.ft, bias=state.ft_bias)
-        f_e = ftm.to_base(w_s, Rs)
-        tau_e = mtv(Js, f_e)
+        f_e, tau_e = ft_joint_torque(w_raw, robot, Rs, Js, params.ft, state.ft_bias)
         # residual, eq. (3) with tau = K i (eq. (6)) and the model's effects
         m_clean = Measurement(t=t, q=q, qd=qd, current=cur, wrench=w_raw, wrench_valid=meas.wrench_valid)
         res_new, _ = obs.update(state.residual, robot, m_clean, tau_e, params.residual, dts, terms=(M, ctq, g))
