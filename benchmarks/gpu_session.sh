@@ -27,12 +27,12 @@ run() {
 if [ -n "${SMOKE:-}" ]; then   # toy sizes: the script's plumbing, not figures
   DYN="--quick --no-latency"; STEP="--calls 200 --cpu-batch 64 --gpu-batch 256"
   SIM1="--batches 16 --duration 0.1"; SIM10="--batches 16 --duration 0.2"
-  DET="--batch 4 --loop-rows 50"; MEM="--repeats 1"
+  DET="--batch 4 --reps 1 --duration 0.5 --loop-rows 50"; MEM="--repeats 1"
   TUNE="--scenarios 8 --duration 0.5 --rate 125 --iters 2 --resync 1"; N=1024
 else
   DYN="--quick"; STEP="--quick"
   SIM1="--batches 1024 8192 65536 --duration 1"; SIM10="--batches 4096 --duration 10"
-  DET="--batch 4096 --loop-rows 500"; MEM="--repeats 3"
+  DET="--batch 1024 --reps 3 --duration 10 --loop-rows 500"; MEM="--repeats 3"
   TUNE=""; N=$((1 << 28))
 fi
 if [ "$stage" = A ]; then
@@ -56,8 +56,8 @@ PY
   run bench_dynamics 130 python3 benchmarks/bench_dynamics.py $DYN
   run bench_step 150 python3 benchmarks/bench_step.py $STEP
   run bench_sim_1s 140 python3 benchmarks/bench_sim.py $SIM1
-  run bench_detect 80 python3 benchmarks/bench_detect.py $DET
   run bench_memory 60 python3 benchmarks/bench_memory.py $MEM
+  run bench_detect 100 python3 benchmarks/bench_detect.py $DET
   run bench_sim_10s 90 python3 benchmarks/bench_sim.py $SIM10
 fi
 if [ "$stage" = C ]; then       # the short version for a nearly spent lease (about 5 min)
