@@ -196,7 +196,7 @@ def main(argv=None):
         ref["r"][k], ref["contact"][k], ref["link"][k], ref["reason"][k] = (info["r"], info["contact"], info["link"],
                                                                             info["reason"])
     t_loop = time.perf_counter() - t0
-    print(f"\n| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |")
+    print("\n| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for label, k, n, v in table:
         print(f"| {label} | {k} | {n} | {n / min(v['wall']):,.0f} | {n / float(np.median(v['wall'])):,.0f} | "
