@@ -4,6 +4,11 @@
 # pinocchio site in .gpu/pinsite.tar.xz (pin 4.1.0 with the shared libraries its Python modules
 # load, stripped; they find each other through their RUNPATH) for the same-machine CPU
 # comparisons. Source it: `. benchmarks/gpu_env.sh`. SITE (default /tmp/site) is where the wheels go.
+# To rebuild them here: `pip download --no-deps --only-binary=:all: --python-version 3.12
+# --implementation cp --platform manylinux_2_28_x86_64 ... -d .whl` of the versions above; the
+# pinocchio site = pin, libpinocchio, coal, libcoal, eigenpy and the cmeel-* wheels they need,
+# unzipped, cmeel.prefix/lib/python3.12 kept plus the libraries `ldd` lists for its *.so (copied
+# under their SONAME, `strip --strip-unneeded` file by file), `tar cJf .gpu/pinsite.tar.xz cmeel.prefix`.
 SITE=${SITE:-/tmp/site}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target "$SITE" .whl/*.whl || return 1
 if [ -f .gpu/pinsite.tar.xz ]; then mkdir -p /tmp/pinsite && tar xJf .gpu/pinsite.tar.xz -C /tmp/pinsite; fi
