@@ -156,7 +156,7 @@ def test_motion_raises_the_threshold():
 # vmapped, then a lean scan of the state), so it differs from the step ticked row by row only
 # by float64 rounding: other kernels sum M qd, J^T F and the dynamics terms in another order,
 # a few ulp of |beta| <= ~300 N m per row, i.e. <= ~1e-13 N m; the residual recursion contracts
-# (|1 - a| < 1), so the difference does not grow over a recording (observed <= 3e-14 N m).
+# (|1 - a| < 1), so the difference does not grow over a recording (observed <= 4e-14 N m).
 # ATOL is 1000 x that and 1e-10 of the smallest threshold (1 N m): flags and links must agree on
 # every row (a residual within 1e-13 N m of a threshold is not met in these data).
 ATOL = 1e-10
