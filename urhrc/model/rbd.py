@@ -73,9 +73,9 @@ def evaluate(kernel, robot, params, make_geometry, *xs):
 
     Args:
       kernel: a module-level kernel ``(geo, *xs, form) -> pytree of arrays``; ``form``: ``"one"``
-        (one evaluation of a constant robot: the lowest-latency form), ``"batch"`` (a batch with a
-        constant robot: the structure-of-arrays closed form), ``"vec"`` (traced geometry,
-        derivatives: vectorised over the links).
+        (one evaluation of a constant robot: the lowest-latency form), ``"batch"`` (under
+        ``jax.vmap``: the structure-of-arrays closed form, a constant robot's numbers folded in),
+        ``"vec"`` (derivatives, one evaluation with a traced robot: vectorised over the links).
       robot: the :class:`~urhrc.model.robot.Robot`; params: (n, 10) link parameters or None.
       make_geometry: ``(robot, params, dtype) -> Geometry``.
       xs: state arrays (n,) (one dtype; the first one's is used).
@@ -158,7 +158,7 @@ def _operand(kernel):
             axes = (jax.tree_util.tree_map(lambda b: 0 if b else None, gb),) + tuple(0 if b else None for b in xb)
             out = jax.vmap(lambda g, *a: kernel(g, *a, "vec"), in_axes=axes)(geo, *xs)
         else:
-            out = kernel(geo, *_broadcast(axis_size, xb, xs), "vec")
+            out = kernel(geo, *_broadcast(axis_size, xb, xs), "batch")
         return out, _all_true(out)
 
     @jax.custom_jvp
@@ -654,9 +654,11 @@ def terms_vec(geo: Geometry, q, qd=None, want=("M", "c", "g", "J")):
 
 
 # Kernels for :func:`evaluate`: ``kernel(geo, *states, form)``. ``form`` "one" (one evaluation,
-# constant robot) and "batch" (``jax.vmap``, constant robot) use the scalar closed form of
-# :func:`terms` with the robot's numbers folded in; "vec" (traced robots, derivatives) uses
-# :func:`terms_vec` (quick to compile, differentiable in the geometry).
+# constant robot) and "batch" (``jax.vmap``; a traced robot too, unless it is batched) use the
+# scalar closed form of :func:`terms` (a constant robot's numbers folded in); "vec" (derivatives,
+# one evaluation with a traced robot) uses :func:`terms_vec` (quick to compile, differentiable in
+# the geometry). At batch 4096 float32 with the robot a jit argument, "batch" ran 2x "vec"
+# (1.06e6 vs 5.1e5 evals/s of ``dynamics_terms`` at load 8) for ~1.3 cpu-s more compilation.
 
 def _t(geo, q, qd, want, form):
     if form == "vec":
