@@ -207,7 +207,7 @@ def test_scan_equals_exported_step_in_the_loop(robot):      # two compilations: 
 
 
 @pytest.mark.slow
-def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # two compilations: ~25 s CPU
+def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # three compilations: ~15 s CPU
     """The stateful path (friction with memory carried in the lean scan) against ``update`` of
     the exported step's :class:`HRCStep` jitted and called once per row; moving, with rejections."""
     import jax
@@ -223,14 +223,15 @@ def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # two compil
     q = Q0 + 0.05 * np.sin(w * t[:, None])                      # reversals: the memory states switch
     qd = 0.05 * w * np.cos(w * t[:, None])
     rng = np.random.default_rng(1)
-    cur = np.asarray(jax.vmap(lambda x: _gravity_current(rob, x))(q)) + 0.05 * rng.standard_normal((L, 6))
+    cur = np.asarray(jax.jit(jax.vmap(lambda x: _gravity_current(rob, x)))(q)) + 0.05 * rng.standard_normal((L, 6))
     a = _rejections(dict(q=q, qd=qd, current=cur, wrench=np.zeros((L, 6)), t=t))
     r_, g_, e_ = core.resolve(rob, _gains_file())
     out = jax.jit(core.replay_function(r_, g_, RATE, e_))(*[a[k] for k in ("q", "qd", "current", "wrench", "t")])
     step, _ = build_hrc_step(r_, g_, RATE)
     params = core.step_params(step, g_, e_, 6)
     upd = jax.jit(lambda s, m: step.update(s, m, params, now=m.t))
-    s = step.init(a["q"][0], a["qd"][0], t0=a["t"][0], wrench=a["wrench"][0][None, :], params=params)
+    init = jax.jit(lambda q0, qd0, t0, w0: step.init(q0, qd0, t0=t0, wrench=w0[None, :], params=params))
+    s = init(a["q"][0], a["qd"][0], a["t"][0], a["wrench"][0])      # jitted: eager init costs ~6 s CPU
     r, c, lk, why, fxs = [], [], [], [], []
     for k in range(1, L):
         s, _, info = upd(s, Measurement(t=a["t"][k], q=a["q"][k], qd=a["qd"][k], current=a["current"][k],
