@@ -108,12 +108,9 @@ def main_detect(argv=None) -> int:
         io.save(_result_dataset(ds, res, path), out_dir / f"{stem}.detect.csv")
         fig_path = None
         if not args.no_figure:
-            from .plot import detection_figure
-            fig = detection_figure(ds.t, res, evs, title=f"{Path(path).name}: robot {robot.name}, {rate:.4g} Hz")
-            fig_path = out_dir / f"{stem}.detect.png"
-            fig.savefig(fig_path, dpi=110)
-            import matplotlib.pyplot as plt
-            plt.close(fig)
+            from ..report.detect import save_detection_figure
+            fig_path = save_detection_figure(out_dir / f"{stem}.detect.png", ds.t, res, evs,
+                                             title=f"{Path(path).name}: robot {robot.name}, {rate:.4g} Hz")
         all_eps += [dict(e, file=str(path)) for e in eps]
         recs.append({"file": str(path), "rate_hz": rate, "rows": int(ds.n_samples), "episodes": eps, "metrics": m,
                      "csv": str(out_dir / f"{stem}.detect.csv"), "figure": None if fig_path is None else str(fig_path)})

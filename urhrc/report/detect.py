@@ -1,7 +1,11 @@
-"""The figure of ``urhrc detect``, like the paper's Figs. 11-13 (matplotlib, imported lazily)."""
+"""The figure of ``urhrc detect``, like the paper's Figs. 11-13."""
 from __future__ import annotations
 
 import numpy as np
+
+from ._mpl import pyplot
+
+__all__ = ["detection_figure", "save_detection_figure"]
 
 
 def detection_figure(t, out: dict, events: list[dict] | None = None, title: str = ""):
@@ -14,9 +18,7 @@ def detection_figure(t, out: dict, events: list[dict] | None = None, title: str 
     Returns:
       a matplotlib Figure (the caller saves it).
     """
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     r, th, b = out["r"], out["th"], out["baseline"]
     n = r.shape[1]
     c = np.asarray(out["contact"], bool)
@@ -52,3 +54,11 @@ def detection_figure(t, out: dict, events: list[dict] | None = None, title: str 
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def save_detection_figure(path, t, out: dict, events: list[dict] | None = None, title: str = ""):
+    """:func:`detection_figure` written to ``path`` (PNG) and closed; returns ``path``."""
+    fig = detection_figure(t, out, events, title)
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)
+    return path
