@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model import dynamics as dyn
+from ..model import effects as fx
 from ..model.regressors import base_parameters as _base_parameters
 from ..model.regressors import regressor_batch as _regressor_batch
 from ..model.robot import Friction, Robot, validate
@@ -128,6 +129,8 @@ class FullResult:
     cost: float
     n_samples: int
     convergence: dict | None = None   # iterations, accepted_steps, converged (bool), reason, cost0, cost
+    effects: tuple = ()           # the ``effects`` fitted in the LM, with their fitted parameters
+    effects_se: tuple = ()        # one dict per effect: standard errors of its free parameters
 
 
 def _design(nominal, experiments, spec, stride, trim):
@@ -137,15 +140,16 @@ def _design(nominal, experiments, spec, stride, trim):
         p = prepare(e.data, spec, trim=trim)
         sel = slice(None, None, stride)
         Y = regressor_batch(nominal, p.q[sel], p.qd[sel], p.qdd[sel])
-        rows.append((Y, p.qd[sel], p.current[sel], np.full(len(Y), e.loaded), p.qdd[sel]))
-    return tuple(np.concatenate([r[k] for r in rows]) for k in range(5))
+        rows.append((Y, p.qd[sel], p.current[sel], np.full(len(Y), e.loaded), p.qdd[sel], p.q[sel],
+                     (p.t - p.t[0])[sel]))
+    return tuple(np.concatenate([r[k] for r in rows]) for k in range(7))
 
 
 _to_logchol = jax.jit(params_to_logchol)
 
 
 def _unpack(x, d, cfg):
-    free_K, est_payload, _ = cfg
+    free_K, est_payload = cfg[0], cfg[1]
     n_k = sum(free_K)
     pi = logchol_to_params(x[:60].reshape(6, 10))
     logK = jnp.zeros(6, x.dtype).at[np.nonzero(free_K)[0]].set(x[60:60 + n_k]) if n_k else jnp.zeros(6, x.dtype)
@@ -157,8 +161,53 @@ def _unpack(x, d, cfg):
     return pi, K, f, pl
 
 
+def _n_fx(cfg):
+    return sum(len(f[3]) for f in cfg[3])
+
+
 def _armature(x, cfg):
-    return x[-6:] if cfg[2] else jnp.zeros(6, x.dtype)
+    n = _n_fx(cfg)
+    return x[len(x) - 6 - n:len(x) - n] if cfg[2] else jnp.zeros(6, x.dtype)
+
+
+def _fx_params(x, d, cfg):
+    """The LM's effects' parameters: one dict per effect (free ones from ``x``, the others fixed)."""
+    n = _n_fx(cfg)
+    v = d["fx_const"]
+    if n:
+        v = v.at[np.asarray([i for f in cfg[3] for i in f[3]])].set(x[len(x) - n:] * d["fx_scale"])
+    out, k = [], 0
+    for kind, joint, names, _ in cfg[3]:
+        out.append({nm: v[k + m] for m, nm in enumerate(names)})
+        k += len(names)
+    return out
+
+
+def _apply_fx(x, d, cfg, tau, K, i_fric):
+    """Eq. (24) plus the model's effects (torque kinds add to ``tau``, measurement kinds map the current)."""
+    P = _fx_params(x, d, cfg)
+
+    def inp(j, tq):
+        return fx.EffectInput(q=d["Q"][:, j], qd=d["QD"][:, j], qdd=d["QDD"][:, j], t=d["T"], tau=tq[:, j],
+                              drive_gain=jnp.broadcast_to(K[j], d["T"].shape))
+    for (kind, j, _, _), p in zip(cfg[3], P):
+        t = fx.REGISTRY[kind]
+        if t.stage == "torque":
+            tau = tau.at[:, j].add(jax.vmap(lambda xj: t.fn(p, xj))(inp(j, tau)))
+    i = tau / K + i_fric
+    for (kind, j, _, _), p in zip(cfg[3], P):
+        t = fx.REGISTRY[kind]
+        if t.stage == "measurement":
+            i = i.at[:, j].set(jax.vmap(lambda xj, ij: t.fn(p, xj, ij))(inp(j, tau), i[:, j]))
+    return i
+
+
+def lm_effect_ok(e) -> bool:
+    """True if :func:`identify_full` can fit effect ``e`` inside its LM: a per-joint, stateless kind
+    that is not part of the rigid body and acts per sample (not a delay), on q, qd, qdd, t, tau."""
+    t = e.type
+    return (e.joint >= 0 and not t.coupled and t.rigid is None and not t.stateful and t.trajectory is None
+            and "tau_dd" not in t.needs)
 
 
 def _model(x, d, cfg):
@@ -168,6 +217,8 @@ def _model(x, d, cfg):
     tau = jnp.einsum("njp,p->nj", Y, pi.ravel()) + d["LD"][:, None] * jnp.einsum("njp,p->nj", Y[:, :, 50:60], pl)
     tau = tau + _armature(x, cfg) * d["QDD"]
     fr = dyn.eq23(f[:, 0], f[:, 1], f[:, 2], jnp.exp(f[:, 3]), f[:, 4], QD)      # eq. (23)
+    if cfg[3]:
+        return _apply_fx(x, d, cfg, tau, K, fr)
     return tau / K + fr
 
 
@@ -206,7 +257,8 @@ def _post(x, d, cfg):
     def outputs(z):
         a, b, c, e = _unpack(z, d, cfg)
         c = c.at[:, 3].set(jnp.exp(c[:, 3]))
-        return jnp.concatenate([a.ravel(), b, c.ravel(), e, _armature(z, cfg)])
+        n = _n_fx(cfg)
+        return jnp.concatenate([a.ravel(), b, c.ravel(), e, _armature(z, cfg), z[len(z) - n:] * d["fx_scale"]])
     m, com, Ic = dyn.params_to_inertia(pi)
     return {"Jr": jax.jacfwd(lambda z: _wres(z, d, cfg))(x), "r": _wres(x, d, cfg), "pi": pi, "K": K,
             "f": f, "pl": pl, "Jo": jax.jacfwd(outputs)(x), "mass": m, "com": com, "inertia": Ic,
@@ -218,7 +270,7 @@ def identify_full(nominal: Robot, experiments, payload_mass: float | None = None
                   payload_com=None, payload_inertia=None, fix_gains: dict | None = None,
                   spec: FilterSpec = EXCITATION_FILTER, stride: int = 2, trim: float = 1.0,
                   prior: float = 1e-3, iters: int = 80, friction0: Friction | None = None,
-                  K0=None, fit_armature: bool = True, progress=None) -> FullResult:
+                  K0=None, fit_armature: bool = True, progress=None, effects=(), free=None) -> FullResult:
     """Identify link inertials, drive gains and friction from excitation experiments.
 
     Args:
@@ -241,6 +293,10 @@ def identify_full(nominal: Robot, experiments, payload_mass: float | None = None
         ``convergence`` says how many ran and why it stopped).
       progress: optional host function ``progress(iteration, cost, lam)`` called after every LM
         iteration (from inside the compiled loop; throttle it yourself).
+      effects: effects fitted together with the rest, inside the LM (each :func:`lm_effect_ok`:
+        stribeck, spring, cogging, ... on one joint), starting from their parameters; ``free``:
+        per effect, the names of the parameters fitted (default: all), the others held. The
+        result's ``effects`` carries them fitted and ``effects_se`` their standard errors.
 
     Raises:
       IdentificationError: no payload and no fixed gain (scale not identifiable), loaded
@@ -259,7 +315,14 @@ def identify_full(nominal: Robot, experiments, payload_mass: float | None = None
             "fix: add a loaded twin experiment with payload_mass=, or fix one gain, e.g. "
             "fix_gains={0: 10.0} (the UR10e reference fixes K_1 = 10)")
     nominal = validate(nominal)
-    Y, QD, I, LD, QDD = _design(nominal, exps, spec, stride, trim)
+    effects = tuple(effects)
+    for e in effects:
+        if not lm_effect_ok(e):
+            raise IdentificationError(f"identify_full: effect {e.kind!r} on joint index {e.joint} cannot be fitted "
+                                      "inside the LM (coupled, rigid-body, stateful or trajectory kind); fix: "
+                                      "fit it on the residual (urhrc.identify.workflow.fit_effects)")
+    free = [tuple(e.type.param_names) for e in effects] if free is None else [tuple(f) for f in free]
+    Y, QD, I, LD, QDD, Q, T = _design(nominal, exps, spec, stride, trim)
     N = len(Y)
     if N < 200:
         raise IdentificationError(f"only {N} excitation samples; fix: record longer runs")
@@ -289,10 +352,23 @@ def identify_full(nominal: Robot, experiments, payload_mass: float | None = None
     sig = np.maximum(np.std(I - i_nom, 0), 1e-3)
     n_pl = 9 if est_payload else 0
     arm0 = np.asarray(nominal.armature, float)
-    x0 = np.concatenate([x_link0, np.log(K0[free_K]), xf0, np.zeros(n_pl), arm0])
-    cfg = (tuple(bool(v) for v in free_K), bool(est_payload), bool(fit_armature))
+    fx_cfg, const, idx, scale, k = [], [], [], [], 0
+    for e, fr_names in zip(effects, free):
+        names = tuple(e.type.param_names)
+        vals = [float(np.asarray(e.params[nm])) for nm in names]
+        fi = tuple(k + m for m, nm in enumerate(names) if nm in fr_names)
+        fx_cfg.append((e.kind, int(e.joint), names, fi))
+        const += vals
+        idx += list(fi)
+        scale += [max(abs(vals[i - k]), 1e-2) for i in fi]
+        k += len(names)
+    scale = np.asarray(scale, float)
+    x_fx0 = np.asarray([const[i] for i in idx], float) / scale if idx else np.zeros(0)
+    x0 = np.concatenate([x_link0, np.log(K0[free_K]), xf0, np.zeros(n_pl), arm0, x_fx0])
+    cfg = (tuple(bool(v) for v in free_K), bool(est_payload), bool(fit_armature), tuple(fx_cfg))
     d = {"Y": Y, "QD": QD, "I": I, "LD": LD, "QDD": QDD, "Kfix": Kfix, "pl_known": pl_known,
-         "sig": sig, "x_link0": x_link0, "prior_w": prior * np.sqrt(N)}
+         "sig": sig, "x_link0": x_link0, "prior_w": prior * np.sqrt(N), "Q": Q, "T": T,
+         "fx_const": np.asarray(const, float), "fx_scale": scale}
     d = {k: jnp.asarray(v, jnp.float64) for k, v in d.items()}
     x, cost, info = _fit(jnp.asarray(x0), d, cfg, iters, progress)
     r0 = _wres(jnp.asarray(x0), d, cfg)
@@ -322,5 +398,18 @@ def identify_full(nominal: Robot, experiments, payload_mass: float | None = None
     robot = validate(nominal.replace(mass=m, com=com, inertia=Ic, drive_gain=K, armature=arm,
                                      friction=Friction(*(theta[:, k].copy() for k in range(5)))))
     res = post["res"]
+    n_fx = len(idx)
+    fx_vals = np.asarray(x)[len(x0) - n_fx:] * scale if n_fx else np.zeros(0)
+    fx_se = se_o[len(se_o) - n_fx:] if n_fx else np.zeros(0)
+    fitted, fitted_se, m, off = [], [], 0, 0
+    for e, (kind, joint, names, fi) in zip(effects, fx_cfg):
+        p = {nm: float(np.asarray(e.params[nm])) for nm in names}
+        se = {}
+        for i in fi:
+            p[names[i - off]], se[names[i - off]] = float(fx_vals[m]), float(fx_se[m])
+            m += 1
+        off += len(names)
+        fitted.append(fx.make(kind, joint, **p))
+        fitted_se.append(se)
     return FullResult(robot, pi, pi_se, K, K_se, theta, f_se, pl, base,
-                      np.sqrt(np.mean(res ** 2, 0)), float(cost), N, conv)
+                      np.sqrt(np.mean(res ** 2, 0)), float(cost), N, conv, tuple(fitted), tuple(fitted_se))

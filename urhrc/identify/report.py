@@ -197,7 +197,9 @@ def write_report(out_dir, result, validation_sets: dict | None = None, title="Id
 
 
 # ------------------------------------------------------------------ urhrc identify's report
-_MODEL_LABEL = {"nominal": "nominal", "eq23": "eq. (23) only", "eq23+memory": "eq. (23) + memory friction"}
+_MODEL_LABEL = {"nominal": "nominal", "eq23": "eq. (23) only", "eq23+effects": "eq. (23) + the model's effects",
+                "eq23+memory": "eq. (23) + effects + memory friction"}
+_MODELS = ("nominal", "eq23", "eq23+effects", "eq23+memory")
 
 
 def regime_table(err: dict) -> list:
@@ -210,7 +212,7 @@ def regime_table(err: dict) -> list:
     for reg in ("moving", "slow", "rest"):
         if not any(err["n"][reg]):
             continue
-        for m in ("nominal", "eq23", "eq23+memory"):
+        for m in _MODELS:
             if m in err:
                 out.append(f"| {reg} | {_MODEL_LABEL[m]} | " + " | ".join(f(v) for v in err[m][reg]) + " |")
         out.append(f"| {reg} | (samples) | " + " | ".join(str(int(v)) for v in err["n"][reg]) + " |")
@@ -273,6 +275,24 @@ def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, prove
                "|---|---|---:|---:|---:|---:|---:|"]
         md += [f"| {j + 1} | {'yes' if mf.accepted[j] else 'no'} | {mf.fh[j]:.4g} | {mf.delta[j]:.3g} | "
                f"{mf.alpha[j]:.3g} | {mf.rms_before[j]:.3f} | {mf.rms_after[j]:.3f} |" for j in range(6)]
+    rows = rec.get("effect_rows") or []
+    if rows:
+        md += ["", "## The nominal model's effects", "",
+               "Every effect the nominal model carries is kept. Per-joint kinds are fitted inside the LM together "
+               "with the rigid body and eq. (23), after a search of their nonlinear parameters on the residual "
+               "(diagnosis's fitter); other kinds are refitted on the residual of all fit runs; `memory_friction` "
+               "by its own stage; kinds the data cannot tell apart are kept as given (why below).", "",
+               "| effect | joint | action | given | identified (± std. error) | why held |", "|---|---|---|---|---|---|"]
+        for r_ in rows:
+            se = r_.get("se") or {}
+            after = ", ".join(f"{k}={v:.4g}" + (f" ± {se[k]:.2g}" if k in se else "") for k, v in r_["after"].items())
+            before = ", ".join(f"{k}={v:.4g}" for k, v in r_["before"].items())
+            md.append(f"| {r_['kind']} | {'all' if r_['joint'] < 0 else r_['joint'] + 1} | {r_['action']} | {before} | "
+                      f"{after} | {r_['why'] if r_['action'] != 'refitted' else ''} |")
+        if rec.get("effects_rms") is not None:
+            b, a = rec["effects_rms"]
+            md += ["", "Residual RMS on the fit runs [A], effects as given -> identified: "
+                   + ", ".join(f"J{j + 1} {b[j]:.3f} -> {a[j]:.3f}" for j in range(len(b)))]
     figs = sorted(f.name for f in out.glob("fig*.png"))
     if figs:
         md += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figs]
@@ -288,7 +308,8 @@ def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, prove
             "memory_friction": None if mf is None else {"fh": mf.fh, "delta": mf.delta, "alpha": mf.alpha,
                                                         "kept": mf.accepted.tolist(), "rms_before": mf.rms_before,
                                                         "rms_after": mf.rms_after},
-            "validation": val_err, "warnings": list(warnings), "split": provenance["split"]}
+            "validation": val_err, "warnings": list(warnings), "split": provenance["split"],
+            "effects": provenance.get("effects", [])}
     summ = _j(summ)
     (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
     (out / "summary.json").write_text(json.dumps(summ, indent=1) + "\n", encoding="utf-8")

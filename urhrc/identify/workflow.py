@@ -7,6 +7,10 @@ motion; :func:`choose_method` picks the paper's procedure (Gaz, Magrini, De Luca
 are there, and the full identification (:func:`~urhrc.identify.full.identify_full`) otherwise;
 :func:`fit_memory_friction` fits friction with memory (the ``memory_friction`` kind of
 :mod:`urhrc.model.memory`) on what eq. (23) leaves at rest, as a second stage on the residual;
+:func:`effect_plan` and :func:`fit_effects` refit the effects a nominal model carries
+(``Robot.effects``) on what the re-identified rigid body and eq. (23) leave unexplained, with
+diagnosis's fitter (:func:`urhrc.diagnose.refit.fit_fixed`), and :func:`effect_currents` gives
+what they add to the current, so that the rigid-body fit is run on data without them;
 :func:`regime_errors` scores a model on a recording per joint in three regimes (moving, slow, at
 rest). Arrays in, arrays out: no file is touched here (the CLI does that, through ``urhrc.io``).
 """
@@ -26,7 +30,7 @@ from .errors import IdentificationError
 from .filtering import prepare
 
 __all__ = ["MOVING", "REST", "classify", "pose_set", "choose_method", "fit_memory_friction", "predict",
-           "regime_errors", "MemoryFit"]
+           "regime_errors", "MemoryFit", "effect_plan", "effect_currents", "fit_effects", "EffectsFit", "MEMORY"]
 
 #: a joint is moving above this speed [rad/s] (the issue's threshold)
 MOVING = 0.05
@@ -223,7 +227,7 @@ def _memory_columns(q, qd, deltas, alphas):
 
 
 @x64
-def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alphas=None) -> MemoryFit:
+def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alphas=None, keep=()) -> MemoryFit:
     """Fit ``memory_friction`` (Dahl) per joint on what ``robot`` leaves unexplained.
 
     Second stage on the residual ``i - i_hat`` of the fit recordings (``prepared``: a list of
@@ -238,6 +242,9 @@ def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alp
     A joint's effect is kept only if it lowers the RMS of its slow and rest samples (|qd| <= 0.05
     rad/s) by more than ``min_gain`` (relative) over all fit recordings, and lowers it in every
     fit recording with at least 100 such samples of that joint (a transfer check across runs).
+    Joints in ``keep`` (0-based: those where the nominal model carries the effect) keep it
+    whatever the gain, with their refitted parameters. ``robot``'s other effects (not
+    ``memory_friction``) are part of the model the residual is taken of.
     """
     deltas = np.geomspace(2e-4, 1e-2, 8) if deltas is None else np.asarray(deltas, float)
     S = np.asarray(robot.friction.S, float)
@@ -246,8 +253,9 @@ def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alp
     D = np.repeat(deltas, len(alist))
     A = np.tile(np.stack(alist), (len(deltas), 1))                                   # (G, 6)
     stats = []          # per recording: fit num/den (G, 6); slow/rest num, den (G, 6), ee, n (6,)
+    base = robot.replace(effects=tuple(e for e in robot.effects if e.kind != MEMORY))
     for p in prepared:
-        e = p.current - predict(robot.replace(effects=()), p)
+        e = p.current - predict(base, p)
         moved = np.cumsum(np.abs(p.qd) > MOVING, axis=0) > 0
         sr = (np.abs(p.qd) <= MOVING) & moved
         c = np.asarray(_memory_columns(jnp.asarray(p.q), jnp.asarray(_rest_start(p.qd)), jnp.asarray(D),
@@ -272,9 +280,226 @@ def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alp
     n = np.maximum(sum(s[5] for s in stats), 1)
     before, after = np.sqrt(ee / n), np.sqrt(np.maximum(ea, 0) / n)
     each = np.all([(sr_sse(s)[1] <= sr_sse(s)[0]) | (s[5] < 100) for s in stats], axis=0)
-    acc = (after < (1 - min_gain) * before) & (f > 0) & each
+    acc = ((after < (1 - min_gain) * before) & (f > 0) & each) | np.isin(J, list(keep))
     fhj = np.where(acc, f, 0.0)
     dj, aj = D[g], A[g, J]
     eff = tuple(fx.make("memory_friction", j, fh=float(fhj[j]), delta=float(dj[j]), alpha=float(aj[j]))
                 for j in range(6) if acc[j])
     return MemoryFit(fhj, dj, aj, acc, before, np.where(acc, after, before), eff)
+
+
+# ------------------------------------------------------------------ the nominal model's effects
+#: the kind refitted by its own second stage (:func:`fit_memory_friction`)
+MEMORY = "memory_friction"
+#: kinds the rigid-body fit estimates itself or applies: kept at the given values (why)
+_HELD = {
+    "payload": "its parameters add to those of link 6, which the rigid-body fit estimates: kept as given "
+               "(subtracted from the fit data)",
+    "armature": "the rigid-body fit identifies each joint's rotor inertia (robot.armature) itself: kept as given "
+                "(subtracted from the fit data)",
+    "tilt": "the base tilt turns the gravity of the rigid-body fit's regressor, where its angles trade against "
+            "the link parameters: kept as given (applied in the fit)",
+}
+#: kinds the rigid-body fit applies itself (in its regressor): not subtracted from its data
+LM_APPLIES = ("tilt",)
+
+
+def effect_plan(effects) -> list:
+    """What identification does with each of a nominal model's effects.
+
+    Returns:
+      one ``(action, why)`` per effect: ``"refit"`` (on the residual, :func:`fit_effects`),
+      ``"memory"`` (:func:`fit_memory_friction`) or ``"held"`` (kept at the given values; ``why``
+      says why).
+    """
+    out = []
+    for e in effects:
+        t = e.type
+        if e.kind == MEMORY:
+            out.append(("memory", "refitted by the friction-with-memory stage"))
+        elif e.kind in _HELD:
+            out.append(("held", _HELD[e.kind]))
+        elif t.stateful:
+            out.append(("held", f"a stateful kind: only {MEMORY} has a second stage; kept as given"))
+        elif not (t.lin_params or t.grid):
+            out.append(("held", "none of its parameters is fitted (no linear one, no search grid): kept as given"))
+        else:
+            out.append(("refit", ""))
+    return out
+
+
+def _with(robot, effects, extra=()):
+    return robot.replace(effects=tuple(e for e in effects if e.kind != MEMORY) + tuple(extra))
+
+
+def effect_currents(robot, datas, extras=None, exclude=LM_APPLIES):
+    """What ``robot``'s effects (but ``memory_friction`` and the kinds in ``exclude``) add to the
+    current along each recording: a list of (N, n) [A], one per Dataset of ``datas``.
+
+    ``extras``: per recording, effects appended to the robot for it only (the payload of a
+    loaded run). The model is evaluated as diagnosis does (:func:`urhrc.diagnose.compare.context`).
+    """
+    from ..diagnose.compare import context
+    extras = extras or [()] * len(datas)
+    keep = tuple(e for e in robot.effects if e.kind in exclude)
+    out = []
+    for d, ex in zip(datas, extras):
+        full = context(_with(robot, robot.effects, ex), d).i_model
+        base = context(_with(robot, keep, ex), d).i_model
+        out.append(np.asarray(full - base))
+    return out
+
+
+@dataclasses.dataclass
+class EffectsFit:
+    """The nominal model's effects refitted on the residual (:func:`fit_effects`).
+
+    Attributes:
+      effects: the effects, in the given order, with the refitted parameters (``memory_friction``
+        ones as given: their stage is :func:`fit_memory_friction`).
+      rows: one dict per effect: ``kind``, ``joint`` (0-based, -1 all joints), ``action``
+        (``"refitted"``, ``"held"``, ``"memory"``), ``why`` (for held ones), ``before`` and
+        ``after`` (parameters), ``se`` (standard errors of the refitted ones, from the
+        Gauss-Newton covariance with eq. (23)'s linear terms of the joint free; white noise assumed).
+      rms_before, rms_after: (n,) [A] RMS of the residual over the fit recordings with the effects
+        at the given / the refitted values.
+    """
+
+    effects: tuple
+    rows: list
+    rms_before: np.ndarray
+    rms_after: np.ndarray
+
+
+def _params(e):
+    return {k: float(np.asarray(v)) for k, v in e.params.items()}
+
+
+def free_params(e) -> tuple:
+    """The parameters of effect ``e`` that identification fits: those the kind is linear in and
+    those diagnosis searches on a grid; the others (a spring's rest angle) are held as given."""
+    t = e.type
+    return tuple(n for n in t.param_names if n in t.lin_params or n in (t.grid or {}))
+
+
+def residual_rms(robot, effects, datas, extras=None):
+    """RMS (n,) [A] over all ``datas`` of the current the model ``robot`` with ``effects``
+    (``memory_friction`` left out) does not explain; ``extras`` as in :func:`fit_effects`."""
+    from ..diagnose.compare import context
+    extras = extras or [()] * len(datas)
+    return rms(np.concatenate([context(_with(robot, effects, ex), d).r for d, ex in zip(datas, extras)]))
+
+
+#: a parameter whose current column is explained to within this fraction by eq. (23)'s terms
+#: (a qd + b + S sigmoid, the joint's alpha) is not told apart from the rest of the model
+CONFOUNDED = 0.03
+
+
+def _identifiability(c, ctxs, rs, sigma, p, free, robot):
+    """Sensitivity of the effect's current to its free parameters at ``p``: ``(why or None, se)``.
+
+    ``why`` names a parameter the recordings do not excite (zero column), one that eq. (23)'s
+    terms of the joint reproduce (:data:`CONFOUNDED`), or free parameters that trade against each
+    other (condition number > 1e6); ``se`` the standard errors with those eq. (23) terms free.
+    """
+    from ..diagnose.candidates import effect_current
+    from ..model.dynamics import eq23
+    J = list(range(ctxs[0].n)) if c.joint < 0 else [c.joint]
+    w = 1.0 / np.asarray(sigma)[J]
+
+    def current(pp):
+        e = fx.make(c.kind, c.joint, **pp)
+        return np.concatenate([effect_current(e, cx)[:, J] for cx in ctxs]) * w
+    cols = []
+    for k in free:
+        h = 1e-4 * max(abs(p[k]), 1e-2)
+        cols.append(((current(dict(p, **{k: p[k] + h})) - current(dict(p, **{k: p[k] - h}))) / (2 * h)).ravel())
+    A = np.stack(cols, -1)                                                       # (M |J|, p)
+    qd = np.concatenate([cx.qd for cx in ctxs])[:, J]
+    fr = robot.friction
+    B = []
+    for m, j in enumerate(J):                                  # eq. (23)'s linear terms of each joint
+        sig = np.asarray(eq23(0.0, 0.0, 1.0, float(fr.alpha[j]), float(fr.nu[j]), qd[:, m], xp=np))
+        for col in (qd[:, m], np.ones_like(qd[:, m]), sig):
+            z = np.zeros_like(qd)
+            z[:, m] = col * w[m]
+            B.append(z.ravel())
+    B = np.stack(B, -1)
+    R = A - B @ np.linalg.lstsq(B, A, rcond=None)[0]
+    na, nr = np.linalg.norm(A, axis=0), np.linalg.norm(R, axis=0)
+    r = np.concatenate([x[:, J] for x in rs]) * w - current(p)
+    s2 = float(np.mean(r ** 2))
+    se = dict(zip(free, np.sqrt(np.maximum(np.diag(np.linalg.pinv(R.T @ R)) * s2, 0)).tolist()))
+    for k, a_, r_ in zip(free, na, nr):
+        if not a_ > 0:
+            return f"the fit recordings do not excite its parameter {k}", se
+        if r_ < CONFOUNDED * a_:
+            return (f"eq. (23) of the joint reproduces its parameter {k}'s effect on these recordings "
+                    f"({100 * (1 - r_ / a_):.1f} %)"), se
+    Rn = R / np.maximum(nr, 1e-300)
+    sv = np.linalg.svd(Rn, compute_uv=False)
+    if len(free) > 1 and sv[-1] < 1e-6 * sv[0]:
+        return f"its parameters {', '.join(free)} trade against each other on these recordings", se
+    return None, se
+
+
+def fit_effects(robot, datas, plan=None, extras=None, sweeps: int = 2) -> EffectsFit:
+    """Refit ``robot``'s effects on what its rigid body and eq. (23) leave unexplained in ``datas``.
+
+    Each effect planned ``"refit"`` (:func:`effect_plan`) is fitted by diagnosis's fitter
+    (:func:`urhrc.diagnose.refit.fit_fixed`: its linear parameters by least squares over the
+    search grid of the others, then all of them refined) on the residual of the model with
+    every other effect (``memory_friction`` excepted) at its latest values, over all recordings
+    together; the parameters a kind has neither linear nor on a grid (a spring's rest angle
+    ``q0``) are held at their given values. Several effects: Gauss-Seidel sweeps. An effect
+    whose parameters the recordings cannot tell apart (:func:`_identifiability`), or whose
+    refit fits worse than its given values, is kept at the given values (``action`` ``"held"``).
+
+    Args:
+      robot: the model (re-identified rigid body and eq. (23)) with the effects at their given values.
+      datas: the fit recordings (:class:`urhrc.io.Dataset`); ``extras``: per recording, effects
+        appended for it only (a loaded run's payload).
+      plan: :func:`effect_plan` of ``robot.effects`` (default: computed).
+    """
+    from ..diagnose.candidates import Candidate, effect_current
+    from ..diagnose.compare import context, noise_floor
+    from ..diagnose.refit import fit_fixed
+    effects = list(robot.effects)
+    plan = effect_plan(effects) if plan is None else plan
+    extras = extras or [()] * len(datas)
+    given = [_params(e) for e in effects]
+    rows = [{"kind": e.kind, "joint": int(e.joint), "action": {"refit": "refitted"}.get(a, a), "why": why,
+             "before": given[k], "after": given[k], "se": {}} for k, (e, (a, why)) in enumerate(zip(effects, plan))]
+    todo = [k for k, (a, _) in enumerate(plan) if a == "refit"]
+
+    rms_before = residual_rms(robot, effects, datas, extras)
+    for sweep in range(sweeps if len(todo) > 1 else 1):
+        for k in todo:
+            if rows[k]["action"] != "refitted":
+                continue
+            e, t = effects[k], effects[k].type
+            others = effects[:k] + effects[k + 1:]
+            ctxs = [context(_with(robot, others, ex), d) for d, ex in zip(datas, extras)]
+            rs = [cx.r for cx in ctxs]
+            sigma = noise_floor(np.concatenate(rs))
+            free = list(free_params(e))
+            fixed = {n: given[k][n] for n in t.param_names if n not in free}
+            c = Candidate(e.kind, e.joint)
+            p = {n: float(v) for n, v in fit_fixed(c, ctxs, rs, sigma, fixed).items()}
+            why, se = _identifiability(c, ctxs, rs, sigma, p, free, robot)
+            J = list(range(ctxs[0].n)) if e.joint < 0 else [e.joint]
+            r = np.concatenate([x[:, J] for x in rs])
+
+            def sse(pp):
+                ee = fx.make(e.kind, e.joint, **pp)
+                return float(np.sum(((r - np.concatenate([effect_current(ee, cx)[:, J] for cx in ctxs]))
+                                     / np.asarray(sigma)[J]) ** 2))
+            if why is None and sse(p) > sse(given[k]):
+                why = "its refit fits the recordings worse than the given values"
+            if why is not None:
+                rows[k].update(action="held", why=why + "; kept as given", after=given[k], se={})
+                effects[k] = fx.make(e.kind, e.joint, **given[k])
+                continue
+            effects[k] = fx.make(e.kind, e.joint, **p)
+            rows[k].update(after=p, se=se)
+    return EffectsFit(tuple(effects), rows, rms_before, residual_rms(robot, effects, datas, extras))
