@@ -13,6 +13,16 @@ is held at its nominal value). Friction with memory (``memory_friction``, Dahl) 
 per joint on what eq. (23) leaves at low speed and at rest (a second stage on the residual) and
 kept where it helps. The command says which procedure ran and why, on stderr and in the report.
 
+A nominal model folder (``--robot m/``) that carries effects (``Robot.effects``, e.g. written by
+``urhrc diagnose --add``) keeps every one of them in the identified model, refitted: per-joint
+kinds (stribeck, spring, cogging, ...) inside the full identification's LM with the rest, after a
+search of their nonlinear parameters on the residual (diagnosis's ``fit_fixed``) between two LM
+rounds; other kinds on the residual of all fit runs (the paper's procedure: of its single-joint
+runs); ``memory_friction`` by its own stage, in place. Kinds the rigid-body fit owns (payload,
+armature, tilt) or that the data cannot tell apart are kept at their given values, with an info
+line saying why. stderr, the report and ``robot.json``'s provenance (``effects``) list the
+parameters before and after.
+
 The paper-style flags of earlier versions still work beside the positional files:
 ``--static`` (poses without payload), ``--static-payload``, ``--joint1``/``--joint1-payload``,
 ``--friction`` (single-joint runs).
