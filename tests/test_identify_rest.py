@@ -54,7 +54,7 @@ def test_centre_chosen_where_the_joints_hold_the_band_centre(nominal):
     runs = _runs(nominal, np.zeros(6), held)
     given = nominal.replace(friction=Friction(nu=np.full(6, 0.02), **{k: v.copy() for k, v in TRUE.items()}))
     rf = fit_rest(given, runs, memory=False)
-    assert all(c in ("centre", "rest") for c in rf.choice), rf.choice
+    assert all(c != "fitted" for c in rf.choice), rf.choice
     fr = rf.robot.friction
     at_rest = eq23(*(np.asarray(getattr(fr, k)) for k in ("a", "b", "S", "alpha", "nu")), 0.0, xp=np)
     np.testing.assert_allclose(at_rest, 0.0, atol=0.1)           # the planted mean held torque: 0.017 A

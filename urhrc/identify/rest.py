@@ -9,17 +9,20 @@ static band ``[b, b + S]``, relaxing), so nothing in ``qd`` fixes it. A memoryle
 predict there what the joint holds *on average* over the ways it comes to rest; friction with
 memory (:mod:`urhrc.model.memory`) then explains what depends on the last motion.
 
-:func:`fit_rest` chooses, per joint, between three eq. (23) parameter sets (so that the residual,
+:func:`fit_rest` chooses, per joint, between five eq. (23) parameter sets (so that the residual,
 the plant and the exported step see the choice: it lives in ``Robot.friction``, no side channel):
 
 * ``"fitted"``: as the identification left it (today's model);
 * ``"centre"``: a symmetric transition, ``nu = 0`` (the value at rest is the band's centre
-  ``b + S / 2``), with ``a, b, S`` refitted by linear least squares on the moving samples
-  (``|qd| > MOVING``) at the joint's ``alpha``;
+  ``b + S / 2``), ``a, b, S, alpha`` as identified;
+* ``"centre-refit"``: the same with ``a, b, S`` refitted by linear least squares on the moving
+  samples (``|qd| > MOVING``) at the joint's ``alpha`` (kept as identified where the runs have
+  fewer than :data:`MIN_MOVING` moving samples of the joint);
 * ``"rest"``: ``nu`` chosen on the rest samples of the fit data (``|qd| < REST``, each recording
-  weighted equally: a joint resting through a whole single-joint run is one stop, not 6000),
-  with ``a, b, S`` refitted on the moving samples for each ``nu`` (a profile over a grid of
-  ``alpha nu`` in [-4, 4]: the value at rest anywhere in the band).
+  weighted equally: a joint resting through a whole single-joint run is one stop, not 6000) over
+  a grid of ``alpha nu`` in [-4, 4] (the value at rest anywhere in the band), ``a, b, S`` as
+  identified;
+* ``"rest-refit"``: the same with ``a, b, S`` refitted on the moving samples for each ``nu`` (a profile).
 
 Each is scored, with friction with memory (:func:`~urhrc.identify.workflow.fit_memory_friction`)
 refitted on top, by leave-one-recording-out over the fit recordings: fitted on all but one,
@@ -41,7 +44,7 @@ from ._common import x64
 __all__ = ["CHOICES", "RestFit", "fit_rest", "friction_profile", "rest_residuals"]
 
 #: the per-joint choices, in the order they are reported
-CHOICES = ("fitted", "centre", "rest")
+CHOICES = ("fitted", "centre", "centre-refit", "rest", "rest-refit")
 #: grid of ``alpha nu`` (the sigmoid's argument at rest) for the ``"rest"`` choice
 Z_GRID = np.linspace(-4.0, 4.0, 81)
 #: fewer moving samples of a joint than this: its ``a, b, S`` are kept as given (not refitted)
@@ -55,10 +58,10 @@ class RestFit:
     Attributes:
       robot: the model with the chosen eq. (23) (``robot.friction``; effects as given).
       choice: tuple of 6 names of :data:`CHOICES`.
-      score: (3, 6) leave-one-recording-out score per choice (sum over left-out recordings of the
+      score: (5, 6) leave-one-recording-out score per choice (sum over left-out recordings of the
         mean square error [A^2] on their slow and rest samples, with memory friction refitted).
-      moving: (3, 6) the same for the moving samples.
-      rest_value: (3, 6) eq. (23) at ``qd = 0`` [A] per choice (fitted on all recordings).
+      moving: (5, 6) the same for the moving samples.
+      rest_value: (5, 6) eq. (23) at ``qd = 0`` [A] per choice (fitted on all recordings).
     """
 
     robot: object
@@ -114,7 +117,8 @@ def _eq23(p, qd):
 
 
 def _candidates(fr, e, qd, j):
-    """The three eq. (23) parameter tuples ``(a, b, S, alpha, nu)`` of joint ``j`` fitted on the given recordings."""
+    """The eq. (23) parameter tuples ``(a, b, S, alpha, nu)`` of joint ``j`` for each of
+    :data:`CHOICES`, fitted on the given recordings (``e``, ``qd``: lists of (N, 6))."""
     from .workflow import REST
     al = float(fr.alpha[j])
     fitted = tuple(float(np.asarray(getattr(fr, k))[j]) for k in ("a", "b", "S", "alpha", "nu"))
@@ -123,18 +127,25 @@ def _candidates(fr, e, qd, j):
     A, B, S = friction_profile(ej, vj, al, np.concatenate([[0.0], nus]))
     if np.isnan(A[0]):                             # no moving sample to refit on: a, b, S as given
         A, B, S = (np.full(len(nus) + 1, v) for v in fitted[:3])
-    centre = (float(A[0]), float(B[0]), float(S[0]), al, 0.0)
+    centre_refit = (float(A[0]), float(B[0]), float(S[0]), al, 0.0)
     A, B, S = A[1:], B[1:], S[1:]
-    cost = np.zeros(len(nus))
-    for x, v in zip(ej, vj):                       # each recording's rest samples weigh equally
-        r = np.abs(v) < REST
-        if r.sum() < 10:
-            continue
-        pred = A[:, None] * v[r][None] + B[:, None] + S[:, None] * _sig(al * (v[r][None] + nus[:, None]))
-        cost += np.mean((x[r][None] - pred) ** 2, 1)
-    g = int(np.argmin(cost))
-    rest = (float(A[g]), float(B[g]), float(S[g]), al, float(nus[g]))
-    return fitted, centre, rest
+
+    def best_nu(A, B, S):
+        cost = np.zeros(len(nus))
+        for x, v in zip(ej, vj):                   # each recording's rest samples weigh equally
+            r = np.abs(v) < REST
+            if r.sum() < 10:
+                continue
+            pred = A[:, None] * v[r][None] + B[:, None] + S[:, None] * _sig(al * (v[r][None] + nus[:, None]))
+            cost += np.mean((x[r][None] - pred) ** 2, 1)
+        return int(np.argmin(cost))
+    g = best_nu(A, B, S)
+    rest_refit = (float(A[g]), float(B[g]), float(S[g]), al, float(nus[g]))
+    one = np.ones(len(nus))
+    g0 = best_nu(fitted[0] * one, fitted[1] * one, fitted[2] * one)
+    rest = fitted[:4] + (float(nus[g0]),)
+    centre = fitted[:4] + (0.0,)
+    return fitted, centre, centre_refit, rest, rest_refit
 
 
 def _with_friction(robot, params):
@@ -166,14 +177,15 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
     qd = [np.asarray(p.qd) for p in prepared]
     fr = base.friction
     n = len(prepared)
-    score, mov = np.zeros((3, 6)), np.zeros((3, 6))
+    nc = len(CHOICES)
+    score, mov = np.zeros((nc, 6)), np.zeros((nc, 6))
     if n >= 2:
         for k in range(n):
             tr = [i for i in range(n) if i != k]
             cands = [_candidates(fr, [e[i] for i in tr], [qd[i] for i in tr], j) for j in range(6)]
             p = prepared[k]
             slow, fast = np.abs(p.qd) <= MOVING, np.abs(p.qd) > MOVING
-            for c in range(3):
+            for c in range(nc):
                 rb = _with_friction(base, [cands[j][c] for j in range(6)])
                 if memory:
                     mf = fit_memory_friction(rb, [prepared[i] for i in tr])
@@ -191,5 +203,5 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
         ok = (score[c, j] < (1 - min_gain) * score[0, j]) and (mov[c, j] <= (1 + max_moving) * mov[0, j])
         choice.append(CHOICES[c] if (n >= 2 and ok) else "fitted")
     chosen = _with_friction(base, [allc[j][CHOICES.index(choice[j])] for j in range(6)])
-    rv = np.array([[_eq23(allc[j][c], 0.0) for j in range(6)] for c in range(3)])
+    rv = np.array([[_eq23(allc[j][c], 0.0) for j in range(6)] for c in range(nc)])
     return RestFit(chosen.replace(effects=base.effects), tuple(choice), score, mov, rv)
