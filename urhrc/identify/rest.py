@@ -27,9 +27,10 @@ the plant and the exported step see the choice: it lives in ``Robot.friction``, 
 Each is scored, with friction with memory (:func:`~urhrc.identify.workflow.fit_memory_friction`)
 refitted on top, by leave-one-recording-out over the fit recordings: fitted on all but one,
 scored on the slow and rest samples (``|qd| <= MOVING``) of the one left out (mean square per
-recording, summed over recordings). A joint leaves ``"fitted"`` only if the best other choice
-lowers that score by more than ``min_gain`` (relative) and does not raise the left-out moving
-error by more than ``max_moving`` (relative). The held-out recordings play no part.
+recording, summed over recordings). Of the choices that do not raise the left-out moving score
+(the same on the moving samples) by more than ``max_moving`` (relative), the one with the lowest
+score is taken if it lowers the ``"fitted"`` score by more than ``min_gain`` (relative); else the
+joint keeps ``"fitted"``. The held-out recordings play no part.
 
 Arrays in, arrays out; velocities are the filtered ones of the prepared recordings.
 """
@@ -199,8 +200,9 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
     allc = [_candidates(fr, e, qd, j) for j in range(6)]
     choice = []
     for j in range(6):
-        c = 1 + int(np.argmin(score[1:, j]))
-        ok = (score[c, j] < (1 - min_gain) * score[0, j]) and (mov[c, j] <= (1 + max_moving) * mov[0, j])
+        s = np.where(mov[1:, j] <= (1 + max_moving) * mov[0, j], score[1:, j], np.inf)   # moving no worse
+        c = 1 + int(np.argmin(s))
+        ok = s[c - 1] < (1 - min_gain) * score[0, j]
         choice.append(CHOICES[c] if (n >= 2 and ok) else "fitted")
     chosen = _with_friction(base, [allc[j][CHOICES.index(choice[j])] for j in range(6)])
     rv = np.array([[_eq23(allc[j][c], 0.0) for j in range(6)] for c in range(nc)])
