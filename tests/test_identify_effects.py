@@ -2,8 +2,9 @@
 
 Planted truth (``urhrc.sim``, MuJoCo C at its 2 ms step, 125 Hz, short runs): the paper's truth plus
 a Stribeck term and a spring on joint 3. The nominal model folder carries the same kinds with wrong
-parameters, and a rotor-inertia (``armature``) effect that identification keeps as given (the rigid
-body fit identifies rotor inertias itself). Checked: the effects survive in the given order, the
+parameters, a rotor-inertia (``armature``) effect that identification keeps as given (the rigid
+body fit identifies rotor inertias itself) and friction with memory on joint 2 (refitted by its
+own stage, in place). Checked: the effects survive in the given order, the
 Stribeck and spring parameters come back near the planted ones, the held one is kept with an info
 line, stderr and the provenance list before/after, and the model predicts a held-out run better
 than the same identification from a nominal model without the effects.
@@ -41,13 +42,13 @@ def runs(tmp_path_factory):
              "val": experiment("excitation", plant, seed=5, **ex)}
     f = {k: str(io.save(ds, d / f"{k}.npz")) for k, ds in files.items()}
     nominal = urhrc.ur10().with_effects(make("stribeck", 2, fs=1.0, vs=0.05), make("spring", 2, k=3.0, q0=Q0),
-                                        make("armature", 4, Ia=0.02))
+                                        make("armature", 4, Ia=0.02), make("memory_friction", 1, fh=0.05))
     urhrc.save_model(nominal, d / "nominal")
     common = [f["exc"], f["j3"], "--payload", f["load"], "--payload-mass", str(PAYLOAD), "--validate", f["val"],
-              "--iters", "30", "--stride", "5", "--memory-friction", "off", "--quiet"]
+              "--iters", "30", "--stride", "5", "--quiet"]
     out = {}
-    for name, robot in (("with", str(d / "nominal")), ("without", "ur10")):
-        rc = main_identify(common + ["--robot", robot, "--out", str(d / name)])
+    for name, robot, mem in (("with", str(d / "nominal"), "auto"), ("without", "ur10", "off")):
+        rc = main_identify(common + ["--robot", robot, "--out", str(d / name), "--memory-friction", mem])
         assert rc in (0, 1)
         out[name] = d / name
     return out, truth
@@ -56,8 +57,11 @@ def runs(tmp_path_factory):
 def test_effects_kept_in_order_and_refitted(runs, capsys):
     out, truth = runs
     robot = urhrc.load_model(out["with"])
-    assert [(e.kind, e.joint) for e in robot.effects] == [("stribeck", 2), ("spring", 2), ("armature", 4)]
-    p = {e.kind: {k: float(v) for k, v in e.params.items()} for e in robot.effects}
+    kinds = [(e.kind, e.joint) for e in robot.effects]
+    assert kinds[:4] == [("stribeck", 2), ("spring", 2), ("armature", 4), ("memory_friction", 1)], kinds
+    # the given memory friction is refitted in place by its stage, not duplicated (new joints may follow)
+    assert kinds.count(("memory_friction", 1)) == 1, kinds
+    p = {e.kind: {k: float(v) for k, v in e.params.items()} for e in robot.effects[:4]}
     # the spring's stiffness (its rest angle is held: it trades against eq. (23)'s offset b) ...
     assert abs(p["spring"]["k"] / K - 1) < 0.15, p["spring"]
     assert p["spring"]["q0"] == pytest.approx(Q0)
@@ -72,11 +76,13 @@ def test_effects_kept_in_order_and_refitted(runs, capsys):
     assert p["armature"]["Ia"] == pytest.approx(0.02)
     prov = load_provenance(out["with"])["effects"]
     assert [(r["kind"], r["joint"], r["action"]) for r in prov] == [
-        ("stribeck", 3, "refitted"), ("spring", 3, "refitted"), ("armature", 5, "held")]
+        ("stribeck", 3, "refitted"), ("spring", 3, "refitted"), ("armature", 5, "held"),
+        ("memory_friction", 2, "refitted")]
+    assert prov[3]["before"]["fh"] == pytest.approx(0.05) and prov[3]["after"]["fh"] == p["memory_friction"]["fh"]
     assert prov[0]["before"] == {"fs": 1.0, "vs": pytest.approx(0.05)} and prov[0]["se"]["fs"] > 0
     assert "rotor inertia" in prov[2]["why"]
     summ = json.loads((out["with"] / "summary.json").read_text())
-    assert [r["action"] for r in summ["effects"]] == ["refitted", "refitted", "held"]
+    assert [r["action"] for r in summ["effects"]] == ["refitted", "refitted", "held", "refitted"]
     assert "The nominal model's effects" in (out["with"] / "report.md").read_text()
 
 
