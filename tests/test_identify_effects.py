@@ -7,7 +7,13 @@ body fit identifies rotor inertias itself) and friction with memory on joint 2 (
 own stage, in place). Checked: the effects survive in the given order, the
 Stribeck and spring parameters come back near the planted ones, the held one is kept with an info
 line, stderr and the provenance list before/after, and the model predicts a held-out run better
-than the same identification from a nominal model without the effects.
+than the same identification from a nominal model without the effects. (The Stribeck term is
+refitted but not recovered on these short runs: see the first test.) The residual stage alone, on
+a synthetic recording whose rigid body and eq. (23) are exact, recovers it and holds a spring on a
+joint that never moves (a constant that eq. (23)'s offset reproduces).
+
+Runtime: the module fixture simulates four short runs and identifies twice (about 2 min on 2
+loaded cores); the residual-stage test takes ~15 s.
 """
 import json
 
@@ -96,3 +102,36 @@ def test_held_out_error_falls_against_identifying_without_them(runs):
     assert got[2] < 0.75 * ref[2], (got, ref)
     assert np.all(got < 1.15 * ref + 0.01), (got, ref)
     assert urhrc.load_model(out["without"]).effects == ()
+
+
+def _synthetic(robot, joints_moving, T=20.0, rate=100.0, noise=0.01, seed=0):
+    """A recording whose currents are ``robot``'s own (rigid body, eq. (23), effects) plus white noise."""
+    from urhrc.diagnose.compare import context
+    t = np.arange(int(T * rate)) / rate
+    w = 2 * np.pi * np.array([0.11, 0.13, 0.17, 0.19, 0.23, 0.29])
+    on = np.isin(np.arange(6), joints_moving).astype(float)
+    q0 = np.array([0.0, -1.6, 1.2, -1.2, 0.4, 0.0])
+    q = q0 + on * 0.6 * np.sin(w * t[:, None])
+    qd = on * 0.6 * w * np.cos(w * t[:, None])
+    qdd = -on * 0.6 * w ** 2 * np.sin(w * t[:, None])
+    ds = io.Dataset(t=t, q=q, qd=qd, qdd=qdd, current=np.zeros_like(q), robot="ur10")
+    i = context(robot, ds).i_model + np.random.default_rng(seed).normal(0, noise, q.shape)
+    return io.Dataset(t=t, q=q, qd=qd, qdd=qdd, current=i, robot="ur10")
+
+
+def test_residual_stage_refits_what_is_excited_and_holds_the_rest():
+    # the residual stage alone (urhrc.identify.workflow.fit_effects, diagnose's fit_fixed inside),
+    # the rigid body and eq. (23) exact: a Stribeck term on joint 3 (which moves) comes back; a
+    # spring on joint 5, which never moves, is a constant that eq. (23)'s offset b reproduces: held
+    from urhrc.identify.workflow import effect_plan, fit_effects
+    rb = urhrc.ur10()
+    truth = rb.with_effects(make("stribeck", 2, fs=FS, vs=VS), make("spring", 4, k=K, q0=Q0))
+    ds = _synthetic(truth, [0, 1, 2, 3, 5])
+    given = (make("stribeck", 2, fs=1.0, vs=0.05), make("spring", 4, k=3.0, q0=Q0))
+    assert [a for a, _ in effect_plan(given)] == ["refit", "refit"]
+    ef = fit_effects(rb.replace(effects=given), [ds])
+    st, sp = ({k: float(v) for k, v in e.params.items()} for e in ef.effects)
+    assert abs(st["fs"] / FS - 1) < 0.05 and abs(st["vs"] / VS - 1) < 0.05, st
+    assert [r["action"] for r in ef.rows] == ["refitted", "held"]
+    assert "eq. (23)" in ef.rows[1]["why"] and sp == {"k": 3.0, "q0": pytest.approx(Q0)}
+    assert ef.rms_after[2] < 0.2 * ef.rms_before[2]
