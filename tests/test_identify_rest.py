@@ -75,3 +75,30 @@ def test_fitted_kept_where_the_rest_value_is_where_eq23_puts_it(nominal):
     rf = fit_rest(given, runs, memory=False)
     assert rf.choice == ("fitted",) * 6
     np.testing.assert_allclose(np.asarray(rf.robot.friction.nu), nu)
+
+
+def test_cli_stage_says_what_it_chose(nominal):
+    """``urhrc identify --rest-value auto``'s stage: the chosen model and one line per the choice;
+    with one run, no transfer check: eq. (23) as fitted, said so."""
+    from urhrc.identify.rest import rest_stage
+
+    class Prog:
+        def __init__(self):
+            self.lines = []
+
+        def stage(self, msg):
+            self.lines.append(msg)
+
+        info = stage
+    held = np.array([[0.1], [-0.1], [0.05]]) * np.ones((1, 6))
+    runs = _runs(nominal, np.zeros(6), held, seed=3)
+    given = nominal.replace(friction=Friction(nu=np.full(6, 0.02), **{k: v.copy() for k, v in TRUE.items()}))
+    prog, rec = Prog(), {}
+    got = rest_stage(given, runs, prog, rec, memory=False)
+    assert rec["rest"].choice == tuple(rec["rest"].choice) and "fitted" not in rec["rest"].choice
+    assert np.all(np.abs(np.asarray(got.friction.nu)) < 0.005)
+    assert "J1 " in prog.lines[-1] and "->" in prog.lines[-1]
+    prog, rec = Prog(), {}
+    got = rest_stage(given, runs[:1], prog, rec, memory=False)
+    np.testing.assert_allclose(np.asarray(got.friction.nu), 0.02)
+    assert "no transfer check" in prog.lines[-1]

@@ -82,6 +82,9 @@ def build_parser():
                    help="auto (default): the paper's when static poses with and without payload are given")
     p.add_argument("--memory-friction", choices=("auto", "off"), default="auto",
                    help="fit friction with memory on the residual and keep it where it helps (default auto)")
+    p.add_argument("--rest-value", choices=("fitted", "auto"), default="fitted",
+                   help="eq. (23)'s value at rest: as fitted (default), or chosen per joint by leave-one-run-out "
+                        "over the fit runs (urhrc.identify.rest; docs/identification_ur10e.md)")
     p.add_argument("--iters", type=int, default=80, help="full identification: most LM iterations (default 80)")
     p.add_argument("--stride", type=int, default=3, help="full identification: every n-th sample (default 3)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr (warnings still)")
@@ -429,6 +432,9 @@ def _identify(a, nominal, items, prog):
     if others:
         robot = robot.replace(effects=others)
         rec["effects_robot"] = robot
+    if a.rest_value == "auto" and mem_prep:          # eq. (23)'s value at rest (urhrc/identify/rest.py)
+        from .rest import rest_stage
+        robot = rest_stage(robot, mem_prep, prog, rec, memory=a.memory_friction == "auto")
     given_mem = {e.joint: e for e in nominal.effects if e.kind == MEMORY}
     rec["memory"] = None
     mem = dict(given_mem)                         # joint -> the memory effect the model ends with

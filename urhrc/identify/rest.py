@@ -42,7 +42,7 @@ import numpy as np
 
 from ._common import x64
 
-__all__ = ["CHOICES", "RestFit", "fit_rest", "friction_profile", "rest_residuals"]
+__all__ = ["CHOICES", "RestFit", "fit_rest", "friction_profile", "rest_residuals", "rest_stage"]
 
 #: the per-joint choices, in the order they are reported
 CHOICES = ("fitted", "centre", "centre-refit", "rest", "rest-refit")
@@ -207,3 +207,21 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
     chosen = _with_friction(base, [allc[j][CHOICES.index(choice[j])] for j in range(6)])
     rv = np.array([[_eq23(allc[j][c], 0.0) for j in range(6)] for c in range(nc)])
     return RestFit(chosen.replace(effects=base.effects), tuple(choice), score, mov, rv)
+
+
+def rest_stage(robot, prepared, prog, rec, memory: bool = True):
+    """``urhrc identify --rest-value auto``: :func:`fit_rest` with a line on stderr; the model with
+    the chosen eq. (23) (its effects as given). ``rec["rest"]`` gets the :class:`RestFit`."""
+    prog.stage(f"eq. (23)'s value at rest (per joint, leave-one-run-out over {len(prepared)} fit run(s))")
+    rf = fit_rest(robot, prepared, memory=memory)
+    rec["rest"] = rf
+    if len(prepared) < 2:
+        prog.info("value at rest: fewer than 2 unloaded moving runs, no transfer check: eq. (23) kept as fitted")
+        return rf.robot
+    r = np.sqrt(rf.score / len(prepared))
+    prog.info("value at rest (eq. (23) at qd = 0), leave-one-run-out RMS at low speed and rest: " + ", ".join(
+        f"J{j + 1} {rf.choice[j]}" + ("" if rf.choice[j] == "fitted" else
+                                      f" ({rf.rest_value[0, j]:.3f} -> {rf.rest_value[CHOICES.index(rf.choice[j]), j]:.3f} A; "
+                                      f"{r[0, j]:.3f} -> {r[CHOICES.index(rf.choice[j]), j]:.3f} A)")
+        for j in range(6)))
+    return rf.robot
