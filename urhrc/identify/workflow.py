@@ -332,6 +332,7 @@ def _with(robot, effects, extra=()):
     return robot.replace(effects=tuple(e for e in effects if e.kind != MEMORY) + tuple(extra))
 
 
+@x64
 def effect_currents(robot, datas, extras=None, exclude=LM_APPLIES):
     """What ``robot``'s effects (but ``memory_friction`` and the kinds in ``exclude``) add to the
     current along each recording: a list of (N, n) [A], one per Dataset of ``datas``.
@@ -382,6 +383,7 @@ def free_params(e) -> tuple:
     return tuple(n for n in t.param_names if n in t.lin_params or n in (t.grid or {}))
 
 
+@x64
 def residual_rms(robot, effects, datas, extras=None):
     """RMS (n,) [A] over all ``datas`` of the current the model ``robot`` with ``effects``
     (``memory_friction`` left out) does not explain; ``extras`` as in :func:`fit_effects`."""
@@ -443,6 +445,7 @@ def _identifiability(c, ctxs, rs, sigma, p, free, robot):
     return None, se
 
 
+@x64
 def fit_effects(robot, datas, plan=None, extras=None, sweeps: int = 2) -> EffectsFit:
     """Refit ``robot``'s effects on what its rigid body and eq. (23) leave unexplained in ``datas``.
 
