@@ -20,12 +20,16 @@ from .transfer import MIN_EXPLAINED, moving_joints, refit_gains, score, summary,
 AT_NOISE = 1.1           # the error must be above 1.1 x the noise floor somewhere
 
 
-def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None) -> Fit:
-    """Fit candidate ``c`` and score it on the held-out units ``us`` (see :mod:`.transfer`)."""
+def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None, cache=None) -> Fit:
+    """Fit candidate ``c`` and score it on the held-out units ``us`` (see :mod:`.transfer`).
+
+    ``cache``: optional dict of :func:`.transfer.score`'s caches per candidate, valid while
+    ``sigmas`` and ``us`` stay the same (the greedy steps of :func:`attribute`)."""
     n = ctxs[0].n
     J = list(range(n)) if c.joints is None else c.joints
     p = c.n_params
-    held, (nl, th) = score([grid_bases(c, cx) for cx in ctxs], J, ctxs, rs, sigmas, us, p)
+    held, (nl, th) = score([grid_bases(c, cx) for cx in ctxs], J, ctxs, rs, sigmas, us, p,
+                           None if cache is None else cache.setdefault(c.label(), {}))
     gain, sse0, sse1, n_obs, n_eff, sc, F, sig = summary(held, p)
     moving = set(range(n)) if moving is None else moving
     ref = 0.0 if refit is None else (refit[1] if c.joint < 0 else float(refit[0][c.joint]))
@@ -41,13 +45,13 @@ def eligible(f: Fit) -> bool:
             and f.revealed)
 
 
-def rank(ctxs, rs, sigmas, us, kinds=None, exclude=(), refit=None, moving=None):
+def rank(ctxs, rs, sigmas, us, kinds=None, exclude=(), refit=None, moving=None, cache=None):
     """All candidates fitted and sorted by held-out score (best first): list of :class:`Fit`.
 
     Parsimony: among candidates within ``2 log(n_obs)`` of the best score (a difference the
     held-out noise alone makes), the one with the fewest parameters is put first.
     """
-    fits = [fit_candidate_multi(c, ctxs, rs, sigmas, us, refit, moving)
+    fits = [fit_candidate_multi(c, ctxs, rs, sigmas, us, refit, moving, cache)
             for c in candidates(ctxs[0].n, kinds, exclude)]
     fits.sort(key=lambda f: -f.score)
     if fits:
@@ -97,9 +101,10 @@ def attribute(ctxs, sigmas, max_effects=3, kinds=None, n_blocks=5, names=None):
     rs = [c.r.copy() for c in ctxs]
     steps = []
     taken = set()
+    cache = {}           # stacked bases and Gram matrices: the steps change only the error rs
     for _ in range(max_effects):
-        refit = refit_gains(ctxs, rs, sigmas, us)
-        fits = [f for f in rank(ctxs, rs, sigmas, us, kinds, refit=refit, moving=moving)
+        refit = refit_gains(ctxs, rs, sigmas, us, cache)
+        fits = [f for f in rank(ctxs, rs, sigmas, us, kinds, refit=refit, moving=moving, cache=cache)
                 if f.candidate.label() not in taken]
         above = any(np.any(np.sqrt(np.mean(r ** 2, 0)) / s > AT_NOISE) for r, s in zip(rs, sigmas))
         best = next((f for f in fits if eligible(f)), None) if above else None

@@ -84,13 +84,6 @@ def units(ctxs, names=None, n_blocks: int = 5):
     return [Unit(0, slice(a, b), f"{names[0]} block {i + 1}") for i, (a, b) in enumerate(zip(e[:-1], e[1:]))]
 
 
-def _solve(A, cv, ridge=1e-9):
-    if A.shape[0] == 0:
-        return np.zeros(0)
-    reg = ridge * (np.trace(A) / max(1, A.shape[0]) + 1e-12)
-    return np.linalg.solve(A + reg * np.eye(A.shape[0]), cv)
-
-
 def _rho1(e):
     """Lag-1 autocorrelation of a held-out error (N, |J|), pooled over joints, in [0, 0.999]."""
     if e.shape[0] < 3:
@@ -119,67 +112,89 @@ class Held:
         return 1.0 - self.sse1 / self.sse0 if self.sse0 > 0 else 0.0
 
 
-def score(bases, J, ctxs, rs, sigmas, us, p):
+def _solve_batch(A, cv, ridge=1e-9):
+    """Ridge-regularised normal equations of a stack: ``A (G, p, p)``, ``cv (G, p)`` -> ``theta (G, p)``
+    (the ridge is ``ridge`` x the mean diagonal of each ``A``)."""
+    p = A.shape[-1]
+    if p == 0:
+        return np.zeros(cv.shape)
+    reg = ridge * (np.trace(A, axis1=1, axis2=2) / max(1, p) + 1e-12)
+    return np.linalg.solve(A + reg[:, None, None] * np.eye(p), cv[..., None])[..., 0]
+
+
+def _sse(s, A, cv, th):
+    """``s - 2 cv.th + th.A.th`` per grid point (G,): the fit's sum of squares from its normal equations."""
+    if th.shape[-1] == 0:
+        return np.asarray(s, float)
+    return s - 2 * np.sum(cv * th, -1) + (th[:, None, :] @ A @ th[:, :, None])[:, 0, 0]
+
+
+def score(bases, J, ctxs, rs, sigmas, us, p, cache=None):
     """Fit on all units but one, predict it, for every unit; and fit on all.
+
+    The normal equations of every grid point are stacked, ``(G, p, p)``, and solved at once.
 
     Args:
       bases: per recording, ``[(nl, Phi_J (N, |J|, p), off_J (N, |J|))]`` over the grid (the same
         grid order for every recording).
       J: joints (0-based) the candidate touches; ctxs, rs, sigmas: per recording its context,
         error (N, n) [A] and noise (n,) [A]; us: :func:`units`; p: number of parameters.
+      cache: optional dict, kept by the caller for this candidate while ``bases``, ``sigmas`` and
+        ``us`` stay the same (the greedy steps of one diagnosis change only the error ``rs``):
+        the stacked bases and each unit's Gram matrices are kept there and reused.
 
     Returns:
       ``(held: list[Held], (nl, theta) fitted on all units)``.
     """
-    per = []                     # per unit: list over grid of (A, c, s)
+    cache = {} if cache is None else cache
+    if "Phi" not in cache:
+        stack = lambda xs: xs[0][None] if len(xs) == 1 else np.stack(xs)   # noqa: E731
+        cache["Phi"] = [stack([b[1] for b in bk]) for bk in bases]       # (G, N, |J|, p) per recording
+        cache["off"] = [stack([b[2] for b in bk]) for bk in bases]       # (G, N, |J|)
+    Phis, offs = cache["Phi"], cache["off"]
+    grams = cache.get("A")
+    new_grams = grams is None
+    if new_grams:
+        grams = []
+    G = Phis[0].shape[0]
+    per = []                     # per unit: (A (G, p, p), c (G, p), s (G,))
     zs = []
-    for u in us:
+    for i, u in enumerate(us):
         sg = sigmas[u.k][J]
         rz = rs[u.k][u.sl][:, J] / sg
         zs.append(rz)
-        rows = []
-        for nl, PhiJ, offJ in bases[u.k]:
-            P = PhiJ[u.sl] / sg[None, :, None]
-            y = rz - offJ[u.sl] / sg
-            if P.shape[-1]:
-                P2 = P.reshape(-1, P.shape[-1])
-                A = P2.T @ P2                      # BLAS: the refit has 60-84 columns
-                c = P2.T @ y.reshape(-1)
-            else:
-                A, c = np.zeros((0, 0)), np.zeros(0)
-            rows.append((A, c, float(np.sum(y * y))))
-        per.append(rows)
-    G = len(bases[0])
-    tot = [(sum(per[i][g][0] for i in range(len(us))), sum(per[i][g][1] for i in range(len(us))),
-            sum(per[i][g][2] for i in range(len(us)))) for g in range(G)]
+        P = (Phis[u.k][:, u.sl] / sg[None, None, :, None])
+        P = P.reshape(G, P.shape[1] * P.shape[2], P.shape[3])               # (G, n |J|, p)
+        y = (rz[None] - offs[u.k][:, u.sl] / sg).reshape(G, -1)              # (G, n |J|)
+        Pt = P.transpose(0, 2, 1)
+        if new_grams:
+            grams.append(Pt @ P)                           # BLAS: the refit has 60-84 columns
+        c = (Pt @ y[:, :, None])[:, :, 0]
+        per.append((grams[i], c, np.sum(y * y, 1)))
+    if new_grams:
+        cache["A"] = grams
+    tot = tuple(sum(x[m] for x in per) for m in range(3))
     held = []
     for i, u in enumerate(us):
-        best = None
-        for g in range(G):
-            A = tot[g][0] - per[i][g][0]
-            cv = tot[g][1] - per[i][g][1]
-            th = _solve(A, cv)
-            train = (tot[g][2] - per[i][g][2]) - 2 * cv @ th + th @ A @ th
-            if best is None or train < best[0]:
-                best = (train, g, th)
-        _, g, th = best
-        nl, PhiJ, offJ = bases[u.k][g]
+        A = tot[0] - per[i][0]
+        cv = tot[1] - per[i][1]
+        th = _solve_batch(A, cv)
+        train = _sse(tot[2] - per[i][2], A, cv, th)
+        g = int(np.argmin(train))
+        th = th[g]
         sg = sigmas[u.k][J]
-        P = PhiJ[u.sl] / sg[None, :, None]
-        e = zs[i] - offJ[u.sl] / sg - (P @ th if P.shape[-1] else 0.0)
+        P = Phis[u.k][g, u.sl] / sg[None, :, None]
+        e = zs[i] - offs[u.k][g, u.sl] / sg - (P @ th if P.shape[-1] else 0.0)
         n_obs = int(e.size)
         rho = _rho1(e)
         held.append(Held(name=u.name, sse0=float(np.sum(zs[i] ** 2)), sse1=float(np.sum(e * e)), n_obs=n_obs,
                          n_eff=float(np.clip(n_obs * (1 - rho) / (1 + rho), min(n_obs, 10), n_obs)),
                          rms_before=(sg * np.sqrt(np.mean(zs[i] ** 2, 0))).tolist(),
                          rms_after=(sg * np.sqrt(np.mean(e * e, 0))).tolist(), noise=sg.tolist()))
-    fulls = []
-    for g in range(G):
-        A, cv, s = tot[g]
-        th = _solve(A, cv)
-        fulls.append((s - 2 * cv @ th + th @ A @ th, g, th))
-    _, g, th = min(fulls, key=lambda z: z[0])
-    return held, (bases[0][g][0], th)
+    A, cv, s = tot
+    th = _solve_batch(A, cv)
+    g = int(np.argmin(_sse(s, A, cv, th)))
+    return held, (bases[0][g][0], th[g])
 
 
 def summary(held, p):
@@ -220,6 +235,9 @@ def refit_bases(ctx, J):
     the friction.)"""
     from ..model.dynamics import eq23
     from .compare import link_regressor
+    key = ("refit", tuple(J))
+    if key in ctx._cache:
+        return ctx._cache[key]
     if "link" not in ctx._cache:
         ctx._cache["link"] = link_regressor(ctx.robot, ctx.q, ctx.qd, ctx.qdd).reshape(ctx.N, ctx.n, -1)
     Y = ctx._cache["link"][:, J, :] / ctx.K[J][None, :, None]
@@ -230,17 +248,24 @@ def refit_bases(ctx, J):
         sig = eq23(0.0, 0.0, 1.0, float(np.asarray(fr.alpha)[j]), float(np.asarray(fr.nu)[j]), qd, xp=np)
         cols[:, a, 4 * a:4 * a + 4] = np.stack([ctx.qdd[:, j], qd, np.ones_like(qd), sig], -1) / np.array(
             [ctx.K[j], 1.0, 1.0, 1.0])
-    return [({}, np.concatenate([Y, cols], -1), np.zeros((ctx.N, len(J))))]
+    ctx._cache[key] = [({}, np.concatenate([Y, cols], -1), np.zeros((ctx.N, len(J))))]
+    return ctx._cache[key]
 
 
-def refit_gains(ctxs, rs, sigmas, us):
-    """Held-out gains of re-fitting the model's own parameters: ``(per joint (n,), all joints)``."""
+def refit_gains(ctxs, rs, sigmas, us, cache=None):
+    """Held-out gains of re-fitting the model's own parameters: ``(per joint (n,), all joints)``.
+
+    ``cache``: optional dict kept by the caller while ``sigmas`` and ``us`` stay the same (see
+    :func:`score`)."""
     n = ctxs[0].n
+    cache = {} if cache is None else cache
     per = []
     for j in range(n):
-        held, _ = score([refit_bases(c, [j]) for c in ctxs], [j], ctxs, rs, sigmas, us, 64)
+        held, _ = score([refit_bases(c, [j]) for c in ctxs], [j], ctxs, rs, sigmas, us, 64,
+                        cache.setdefault(("refit", j), {}))
         per.append(summary(held, 64)[0])
-    held, _ = score([refit_bases(c, list(range(n))) for c in ctxs], list(range(n)), ctxs, rs, sigmas, us, 60 + 4 * n)
+    held, _ = score([refit_bases(c, list(range(n))) for c in ctxs], list(range(n)), ctxs, rs, sigmas, us, 60 + 4 * n,
+                    cache.setdefault(("refit", "all"), {}))
     return np.asarray(per), float(summary(held, 60 + 4 * n)[0])
 
 

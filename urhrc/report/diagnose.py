@@ -12,52 +12,67 @@ from ._mpl import pyplot
 __all__ = ["diagnosis_figures", "write_diagnosis", "before_after_table", "before_after_figure"]
 
 
+#: at most this many points of each scatter panel are drawn (evenly strided; the binned means
+#: use every sample)
+MAX_POINTS = 5000
+
+
+def _save(plt, fig, path, **margins):
+    """Save at 70 dpi with fixed margins (fractions of the figure; tight_layout measures every
+    label and costs more than the drawing)."""
+    fig.subplots_adjust(**margins)
+    fig.savefig(path, dpi=70)
+    plt.close(fig)
+    return path
+
+
 def diagnosis_figures(rep, out_dir, prefix="diagnosis") -> list:
     """Write the figures that show the findings of ``rep`` (a :class:`urhrc.diagnose.Report`) as
     small PNGs in ``out_dir``: measured vs model current, the error against velocity, acceleration,
     position, time and load, its spectrum over position and cross-correlation with velocity, and
     one figure per finding. Returns their paths."""
     plt = pyplot()
+    from matplotlib.ticker import MaxNLocator
     ctx = rep.ctx
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     n = ctx.n
+    h = 1.3 * n
     # 1. measured vs predicted over time
-    fig, ax = plt.subplots(n, 1, figsize=(7, 1.3 * n), sharex=True)
+    fig, ax = plt.subplots(n, 1, figsize=(7, h), sharex=True)
     for j in range(n):
         ax[j].plot(ctx.t, ctx.current[:, j], lw=0.5, label="measured")
         ax[j].plot(ctx.t, ctx.i_model[:, j], lw=0.7, label="model")
         ax[j].set_ylabel(f"i{j + 1} [A]", fontsize=7)
         ax[j].tick_params(labelsize=6)
+        ax[j].yaxis.set_major_locator(MaxNLocator(4))
     ax[0].legend(fontsize=6, loc="upper right")
     ax[-1].set_xlabel("t [s]", fontsize=7)
-    fig.tight_layout()
-    p = out / f"{prefix}_current.png"
-    fig.savefig(p, dpi=70)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / f"{prefix}_current.png", left=0.1, right=0.98, top=1 - 0.1 / h,
+                       bottom=0.4 / h, hspace=0.12))
     # 2. the error against what could explain it
     feats = [("velocity [rad/s]", ctx.qd), ("acceleration [rad/s^2]", ctx.qdd),
              ("position [rad]", ctx.q), ("time [s]", np.tile(ctx.t[:, None], (1, n))),
              ("load [N m]", ctx.tau)]
     r = ctx.r
-    fig, ax = plt.subplots(n, len(feats), figsize=(9, 1.2 * n), sharey="row")
+    pts = slice(None, None, max(1, -(-ctx.N // MAX_POINTS)))
+    h = 1.2 * n
+    fig, ax = plt.subplots(n, len(feats), figsize=(9, h), sharey="row")
     for j in range(n):
         for k, (lab, X) in enumerate(feats):
             a = ax[j, k]
-            a.plot(X[:, j], r[:, j], ",", alpha=0.3)
+            a.plot(X[pts, j], r[pts, j], ",", alpha=0.3, rasterized=True)
             c, m = binned(X[:, j], r[:, j], 20)
             a.plot(c, m, "r-", lw=1)
             a.tick_params(labelsize=5)
+            a.xaxis.set_major_locator(MaxNLocator(4))
+            a.yaxis.set_major_locator(MaxNLocator(4))
             if j == n - 1:
                 a.set_xlabel(lab, fontsize=6)
         ax[j, 0].set_ylabel(f"err {j + 1} [A]", fontsize=6)
-    fig.tight_layout()
-    p = out / f"{prefix}_error_vs.png"
-    fig.savefig(p, dpi=70)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / f"{prefix}_error_vs.png", left=0.07, right=0.99, top=1 - 0.08 / h,
+                       bottom=0.45 / h, wspace=0.08, hspace=0.35))
     # 3. spectrum against position and cross-correlations
     fig, ax = plt.subplots(1, 2, figsize=(8, 2.6))
     for j in range(n):
@@ -79,17 +94,15 @@ def diagnosis_figures(rep, out_dir, prefix="diagnosis") -> list:
     ax[1].set_ylabel("cross-correlation", fontsize=7)
     for a in ax:
         a.tick_params(labelsize=6)
-    fig.tight_layout()
-    p = out / f"{prefix}_spectrum_xcorr.png"
-    fig.savefig(p, dpi=70)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / f"{prefix}_spectrum_xcorr.png", left=0.08, right=0.98, top=0.96,
+                       bottom=0.17, wspace=0.25))
     # 4. each finding: error and the fitted effect
     for k, st in enumerate(s for s in (rep.steps or []) if s["best"] is not None):
         fit = st["best"]
         j = fit.candidate.joint
         js = range(n) if j < 0 else [j]
-        fig, ax = plt.subplots(len(js), 1, figsize=(7, 1.4 * len(js) + 0.5), squeeze=False)
+        h = 1.4 * len(js) + 0.5
+        fig, ax = plt.subplots(len(js), 1, figsize=(7, h), squeeze=False, sharex=True)
         for a, jj in zip(ax[:, 0], js):
             a.plot(ctx.t, st["r_before"][0][:, jj], lw=0.5, label="error")
             a.plot(ctx.t, fit.contribution[:, jj], lw=0.8, label=f"fitted {fit.candidate.kind}")
@@ -98,11 +111,8 @@ def diagnosis_figures(rep, out_dir, prefix="diagnosis") -> list:
         ax[0, 0].legend(fontsize=6)
         ax[0, 0].set_title(f"{k + 1}. {fit.candidate.kind} on {fit.candidate.where()}: "
                            f"{100 * fit.explained:.0f} % held-out", fontsize=8)
-        fig.tight_layout()
-        p = out / f"{prefix}_finding{k + 1}.png"
-        fig.savefig(p, dpi=70)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save(plt, fig, out / f"{prefix}_finding{k + 1}.png", left=0.1, right=0.98,
+                           top=1 - 0.3 / h, bottom=0.3 / h, hspace=0.15))
     return paths
 
 

@@ -1,0 +1,160 @@
+"""Wall time of ``urhrc diagnose`` of one recording: the diagnosis and its report (figures,
+Markdown, JSON), first call (compilation included) and later calls, against the old path.
+
+The old path is the scoring (:mod:`urhrc.diagnose.transfer`) and the report's figures
+(:mod:`urhrc.report.diagnose`) as committed at ``--old-rev`` (default 6a82338, before they were
+batched), loaded from git into this process and swapped in for the same recording; the rest of
+the library is shared. Same run, alternating blocks (new, old, new, old, ...). Agreement: the
+two reports' JSON compared number by number (max relative difference, and whether the verdict,
+findings and ranking order are identical).
+
+Recording: ``urhrc simulate excitation --duration 50 --rate 100`` (5,000 rows; made once in a
+temporary folder, or ``--recording``). Robot ``ur10`` (or ``--robot``).
+
+    python benchmarks/bench_diagnose.py [--reps 2] [--duration 50] [--rate 100] [--no-old]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from urhrc import io  # noqa: E402
+from urhrc.model.store import resolve_model  # noqa: E402
+import urhrc.diagnose  # noqa: E402,F401
+import urhrc.report.diagnose  # noqa: E402,F401
+
+ATTR = sys.modules["urhrc.diagnose.attribution"]
+DIAG = sys.modules["urhrc.diagnose"]
+REPORT = sys.modules["urhrc.report.diagnose"]
+
+
+def _old_module(rev, path, package, name):
+    """``path`` at git ``rev`` as a module of ``package`` (its relative imports resolve there)."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True,
+                         capture_output=True, text=True).stdout
+    spec = importlib.util.spec_from_loader(f"{package}._old_{name}", loader=None)
+    mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = package
+    sys.modules[spec.name] = mod
+    exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)
+    return mod
+
+
+class Path_:
+    """Swap the scoring and the figures of the old revision in and out."""
+
+    def __init__(self, rev):
+        self.t = _old_module(rev, "urhrc/diagnose/transfer.py", "urhrc.diagnose", "transfer")
+        self.r = _old_module(rev, "urhrc/report/diagnose.py", "urhrc.report", "diagnose")
+        self.new = (ATTR.score, ATTR.refit_gains, REPORT.diagnosis_figures)
+
+    def use(self, old):
+        if old:
+            ATTR.score = lambda b, J, c, r, s, u, p, cache=None: self.t.score(b, J, c, r, s, u, p)
+            ATTR.refit_gains = lambda c, r, s, u, cache=None: self.t.refit_gains(c, r, s, u)
+            REPORT.diagnosis_figures = self.r.diagnosis_figures
+        else:
+            ATTR.score, ATTR.refit_gains, REPORT.diagnosis_figures = self.new
+
+
+def one(model, data, out):
+    t0 = time.perf_counter()
+    rep = DIAG.diagnose(model, data, names=["rec.csv"])
+    t1 = time.perf_counter()
+    REPORT.write_diagnosis(rep, out)
+    t2 = time.perf_counter()
+    pngs = {p.name: p.stat().st_size for p in Path(out).glob("*.png")}
+    return t1 - t0, t2 - t1, rep, pngs
+
+
+def _nums(x, path=""):
+    if isinstance(x, dict):
+        for k, v in x.items():
+            yield from _nums(v, f"{path}.{k}")
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            yield from _nums(v, f"{path}[{i}]")
+    else:
+        yield path, x
+
+
+def agreement(a, b):
+    """``(same structure and non-numbers, max relative difference of the numbers)``."""
+    da, db = dict(_nums(json.loads(a.to_json()))), dict(_nums(json.loads(b.to_json())))
+    if da.keys() != db.keys():
+        return False, float("nan")
+    same, rel = True, 0.0
+    for k in da:
+        x, y = da[k], db[k]
+        if isinstance(x, (int, float)) and not isinstance(x, bool) and isinstance(y, (int, float)):
+            if x != y:
+                rel = max(rel, abs(x - y) / max(abs(x), abs(y), 1e-12))
+        elif x != y:
+            same = False
+    return same, rel
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--recording", help="a recording (default: simulate one)")
+    ap.add_argument("--robot", default="ur10")
+    ap.add_argument("--duration", type=float, default=50.0)
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--reps", type=int, default=2, help="alternating blocks after the first call")
+    ap.add_argument("--old-rev", default="6a82338")
+    ap.add_argument("--no-old", action="store_true")
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_diagnose_"))
+    rec = a.recording
+    if rec is None:
+        rec = str(tmp / "rec.csv")
+        subprocess.run(["urhrc", "simulate", "excitation", "--duration", str(a.duration), "--rate", str(a.rate),
+                        "--out", rec, "--quiet"], check=True, capture_output=True)
+    model, data = resolve_model(a.robot), io.load(rec)
+    paths = None if a.no_old else Path_(a.old_rev)
+    rows = []
+    load0 = os.getloadavg()
+    d, r, rep_new, pngs = one(model, data, tmp / "first")
+    rows.append(("new", "first call", d, r, os.getloadavg()[0]))
+    reps = {}
+    for k in range(a.reps):
+        for old in ([False] if paths is None else [False, True]):
+            if paths is not None:
+                paths.use(old)
+            d, r, rep, png = one(model, data, tmp / f"{'old' if old else 'new'}{k}")
+            reps[old] = (rep, png)
+            rows.append(("old" if old else "new", f"call {k + 2}", d, r, os.getloadavg()[0]))
+    if paths is not None:
+        paths.use(False)
+    print(f"recording: {len(data.t)} rows, {float(data.t[-1] - data.t[0]):.1f} s at {a.rate:g} Hz "
+          f"({Path(rec).name}); robot {a.robot}; load average before {load0[0]:.2f}")
+    print("| path | call | diagnose() [s] | report + figures [s] | total [s] | load (1 min) |")
+    print("|---|---|---|---|---|---|")
+    for path, call, d, r, ld in rows:
+        print(f"| {path} | {call} | {d:.2f} | {r:.2f} | {d + r:.2f} | {ld:.2f} |")
+    for path in ("new", "old"):
+        ts = [d + r for p, c, d, r, _ in rows if p == path and c != "first call"]
+        if ts:
+            print(f"{path}: best later call {min(ts):.2f} s (diagnose {min(d for p, c, d, r, _ in rows if p == path and c != 'first call'):.2f}, "
+                  f"report {min(r for p, c, d, r, _ in rows if p == path and c != 'first call'):.2f})")
+    print("PNG sizes [kB]: " + ", ".join(f"{k} {v / 1e3:.0f}" for k, v in sorted(reps[False][1].items())))
+    if paths is not None:
+        same, rel = agreement(reps[False][0], reps[True][0])
+        print(f"agreement new vs old: verdict/findings/ranking text identical: {same}; max relative difference "
+              f"of the numbers: {rel:.1e}; verdict {reps[False][0].verdict!r} vs {reps[True][0].verdict!r}")
+        print("PNG sizes old [kB]: " + ", ".join(f"{k} {v / 1e3:.0f}" for k, v in sorted(reps[True][1].items())))
+    print(f"load average after {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
