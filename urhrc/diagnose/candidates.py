@@ -154,13 +154,20 @@ def _batched_stateful(c: Candidate, ctx, pts):
         for k, v in nl.items():
             base[k][g] = float(v)
     zero = dict(base, **{k: np.zeros(G) for k in lin})
-    off = stateful_torque(c.kind, zero, ctx, j) / ctx.K[j]
-    cols = [stateful_torque(c.kind, dict(zero, **{k: np.ones(G)}), ctx, j) / ctx.K[j] - off for k in lin]
-    out = []
-    for g in range(G):
-        Phi = np.stack([cc[g] for cc in cols], -1)[:, None, :] if cols else np.zeros((ctx.N, 1, 0))
-        out.append((Phi, np.array(off[g])[:, None]))
-    return out
+    # the offset (linear parameters 0) and each linear parameter at 1, all in one vmapped scan
+    pts_all = [zero] + [dict(zero, **{k: np.ones(G)}) for k in lin]
+    tq = stateful_torque(c.kind, {k: np.concatenate([q[k] for q in pts_all]) for k in zero}, ctx, j) / ctx.K[j]
+    tq = tq.reshape(1 + len(lin), G, ctx.N)
+    off = tq[0]
+    return _split(off, [tq[1 + a] - off for a in range(len(lin))], ctx.N)
+
+
+def _split(off, cols, N):
+    """``[(Phi (N, 1, p), off (N, 1))]`` per grid point from ``off (G, N)`` and ``p`` columns (G, N)."""
+    G = off.shape[0]
+    Phi = np.stack(cols, -1)[:, :, None, :] if cols else np.zeros((G, N, 1, 0))
+    off = np.ascontiguousarray(off)[:, :, None]
+    return [(Phi[g], off[g]) for g in range(G)]
 
 
 def _generic_basis(c: Candidate, ctx, nl):
@@ -217,11 +224,7 @@ def _batched_generic(c: Candidate, ctx, pts):
         cols = [ev(dict(zero, **{k: np.ones((G, 1))})) - off for k in lin]
     except Exception:
         return None
-    out = []
-    for g in range(G):
-        Phi = np.stack([cc[g] for cc in cols], -1)[:, None, :] if cols else np.zeros((ctx.N, 1, 0))
-        out.append((Phi, np.array(off[g])[:, None]))
-    return out
+    return _split(off, cols, ctx.N)
 
 
 def grid_bases(c: Candidate, ctx):
