@@ -90,11 +90,30 @@ def _residual(robot, cur):
     return np.asarray(_residual_jit(robot, jnp.asarray(cur)))
 
 
+def _currents_eager(robot, steps=4):
+    """The first ``steps`` rows of :func:`_currents`, evaluated op by op (no compilation)."""
+    K = jnp.asarray(robot.drive_gain)
+    state = fx.init_state(robot, _inputs(robot, jnp.asarray(0.0))[1])
+    out = []
+    for k in range(steps):
+        q, x = _inputs(robot, jnp.asarray((k + 1) * DT))
+        tau = urhrc.inverse_dynamics(robot, q, jnp.asarray(QD), jnp.zeros(6)) + friction_torque(robot, jnp.asarray(QD))
+        tau_m = tau
+        for _ in range(4):
+            tfx, s_new = fx.torque(robot, x._replace(tau=tau_m), state, DT)
+            tau_m = tau + tfx
+        state = s_new
+        out.append(np.asarray(fx.measured_current(robot, x._replace(tau=tau_m), tau_m / K)))
+    return np.stack(out)
+
+
 @pytest.mark.parametrize("kind", sorted(fx.REGISTRY))
-def test_every_kind_in_the_residual(kind):
+def test_every_kind_is_visible_or_refused(kind):
+    """Each registered kind, with the value of PARAMS, changes the currents along the test motion
+    (so that the one-model tests below would see it missing), or the residual refuses it with a
+    fix (and then export does too: test_exported_step_carries_every_kind)."""
     base = urhrc.ur10()
-    e = _effect(kind)
-    model = base.with_effects(e)
+    model = base.with_effects(_effect(kind))
     try:
         fx.check(model, "residual")
     except fx.EffectNotSupported as exc:
@@ -107,10 +126,21 @@ def test_every_kind_in_the_residual(kind):
         dM = np.asarray(urhrc.mass_matrix(model, Q) - urhrc.mass_matrix(base, Q))
         np.testing.assert_allclose(dM, np.diag(np.eye(6)[2] * 0.5), atol=1e-12)
         return
+    d = np.abs(_currents_eager(model) - _currents_eager(base)).max()
+    assert d > 0.005, (kind, d)
+
+
+@pytest.mark.parametrize("kind", ["stribeck", "memory_friction", "gain_error", "payload"])
+def test_one_kind_in_the_residual(kind):
+    """The residual of eq. (3) converges to the unexplained torque: with the kind in the step's
+    model it vanishes on currents the model explains, without it it does not (a memoryless torque
+    kind, a stateful one, a measurement kind and a rigid-body kind; every kind at once through the
+    exported step below)."""
+    base = urhrc.ur10()
+    model = base.with_effects(_effect(kind))
     cur = _currents(model)
     r_with = _residual(model, cur)
     r_without = _residual(base, cur)
-    # the effect is visible: the model without it leaves a residual ...
     assert np.abs(r_without).max() > 0.05, (kind, r_without)
     # ... the model with it explains the currents (to the O(dt) of the momentum difference)
     assert np.abs(r_with).max() < 1e-3 * np.abs(r_without).max(), (kind, r_with, r_without)
@@ -166,6 +196,8 @@ def test_exported_step_carries_every_kind(tmp_path):
     # G = 3.6 for 0.4 s: the unexplained torque is 76 % built up without the effects, ~0 with them
     # (to the O(dt) of the momentum difference along the motion)
     r1, r0 = np.abs(np.asarray(out)[a:b]), np.abs(np.asarray(out0)[a:b])
+    # (measured: 1e-8 N m on joints 1-5, 1.6e-3 on joint 6, whose dead zone is inverted at its
+    # edge; a kind left out would leave > 0.04 N m: K * 0.005 A of test_every_kind_is_visible)
     assert r0.max() > 1.0, r0
     assert r1.max() < 1e-3 * r0.max(), (r1, r0)
     for kind in sorted(set(fx.REGISTRY) - set(kinds)):
