@@ -5,7 +5,8 @@ The paper's procedure (:mod:`.paper`): :func:`fit_gravity` (eqs. 12-14), :func:`
 :func:`fit_friction_lm` (eqs. 22-23), :func:`identify_paper` for all of it on datasets.
 Beyond it: :func:`identify_full` (all inertials, physically consistent, gains and friction
 together, base parameters and standard errors), :func:`design_excitation` (optax-optimised
-Fourier trajectories), :func:`write_report`, :func:`save_robot` / :func:`load_robot`.
+Fourier trajectories), :func:`save_robot` / :func:`load_robot`. Reports and figures:
+:mod:`urhrc.report.identify`.
 Computations run in float64 (``jax.enable_x64`` inside each entry point).
 """
 from .errors import IdentificationError
@@ -16,7 +17,6 @@ from .paper import (GainFit, GravityFit, K1Fit, PaperResult, assemble_robot, com
                     static_poses)
 from .full import Experiment, FullResult, base_parameters, identify_full, regressor_batch
 from .excitation import FourierTrajectory, design_excitation, trajectory_condition
-from .report import summary, table1, write_report
 from ..model.store import load_model as load_robot, save_model as save_robot
 from .cli import main_identify
 
@@ -25,5 +25,4 @@ __all__ = ["IdentificationError", "FilterSpec", "derivatives", "lowpass", "prepa
            "PaperResult", "assemble_robot", "combine_xi", "fit_drive_gains", "fit_gravity", "fit_k1",
            "friction_residuals", "identify_paper", "predict_currents", "static_poses", "Experiment",
            "FullResult", "base_parameters", "identify_full", "regressor_batch", "FourierTrajectory",
-           "design_excitation", "trajectory_condition", "summary", "table1", "write_report",
-           "load_robot", "save_robot", "main_identify"]
+           "design_excitation", "trajectory_condition", "load_robot", "save_robot", "main_identify"]

@@ -550,7 +550,7 @@ def main_identify(argv=None) -> int:
 def _main(a, prog, argv) -> int:
     from ..model.store import save_model
     from .full import EXCITATION_FILTER
-    from .report import write_identify_report
+    from ..report.identify import write_identify_report
     from .workflow import regime_errors
     prog.stage("loading and checking the recordings", announce=False)   # an input error is the only line
     nominal, items, val = _inputs(a, prog)
@@ -582,7 +582,7 @@ def _main(a, prog, argv) -> int:
                         for r in rec["effect_rows"]]}
     save_model(rec["robot"], a.out, provenance=prov)
     if rec["method"] == "paper":       # the paper's figures (Figs. 4, 7-9 like); report.md is replaced below
-        from .report import write_report
+        from ..report.identify import write_report
         write_report(a.out, rec["paper"], {Path(f).stem: ds for f, ds, kind in val if kind != "static"})
     write_identify_report(a.out, nominal, rec, items, val_err, prog.warnings, prov)
     prog.close()
