@@ -66,7 +66,9 @@ def test_full_identification_recovers_gains(recordings, truth, tmp_path, capsys)
     out = tmp_path / "m"
     rc, so, err = _run([recordings["exc"], "--payload", recordings["exc_load"], "--payload-mass", str(PAYLOAD),
                         "--robot", "ur10", "--validate", recordings["exc_val"], "--out", str(out),
-                        "--iters", "60", "--memory-friction", "off"], capsys)
+                        "--iters", "150", "--memory-friction", "off"], capsys)
+    # (60 iterations stopped the LM before it converged, where the end point, and joint 5's
+    # held-out error, moved with the last bits of the dynamics kernels' rounding)
     assert rc == 0, err
     assert "procedure: full" in err and "LM:" in err
     robot = urhrc.load_model(out)

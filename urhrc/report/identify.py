@@ -1,14 +1,31 @@
-"""Report of an identification: Table-1-like table, Figs. 4/7/8/9-like PNGs, Markdown, JSON."""
+"""Report of an identification: Table-1-like table, Figs. 4/7/8/9-like PNGs, Markdown, JSON
+(``urhrc identify``'s ``report.md`` and ``summary.json``)."""
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from ..io.documents import jsonable as _j
 from ..model import gravity_paper as gp
-from ._common import rms, x64
+from ._mpl import pyplot as _plt
+
+
+def rms(x, axis=0):
+    """Root mean square along ``axis``."""
+    return np.sqrt(np.mean(np.square(np.asarray(x, float)), axis=axis))
+
+
+def x64(fn):
+    """Run ``fn`` with JAX float64 enabled."""
+    @functools.wraps(fn)
+    def wrapped(*a, **k):
+        with jax.enable_x64(True):
+            return fn(*a, **k)
+    return wrapped
 
 __all__ = ["table1", "table1_markdown", "figure_static", "figure_currents", "figure_friction",
            "write_report", "summary", "write_identify_report", "regime_table"]
@@ -28,13 +45,6 @@ def table1_markdown(rows):
     out = ["| coefficient | nominal [A] | estimated [A] | std. error [A] |", "|---|---:|---:|---:|"]
     out += [f"| {l} | {n:.4g} | {e:.4g} | {s:.2g} |" for l, n, e, s in rows]
     return "\n".join(out)
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def figure_static(path, measured, nominal, estimated, title="Static poses (cf. Fig. 4)"):
@@ -76,7 +86,7 @@ def figure_currents(path, t, measured, curves: dict, title):
 
 def figure_friction(path, data, theta):
     """Friction data (residual currents vs velocity) and fitted eq. (23) per joint (cf. Fig. 8)."""
-    from .friction import friction_model
+    from ..identify.friction import friction_model
     plt = _plt()
     fig, ax = plt.subplots(3, 2, figsize=(10, 8))
     for j in range(6):
@@ -94,20 +104,6 @@ def figure_friction(path, data, theta):
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
-
-
-def _j(x):
-    if isinstance(x, dict):
-        return {str(k): _j(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_j(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _j(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
 
 
 def summary(result, validation: dict | None = None) -> dict:
@@ -141,8 +137,8 @@ def write_report(out_dir, result, validation_sets: dict | None = None, title="Id
     Returns:
       the summary dict.
     """
-    from .filtering import prepare
-    from .paper import predict_currents, static_poses
+    from ..identify.filtering import prepare
+    from ..identify.paper import predict_currents, static_poses
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = table1(result.nominal, result.gravity)
