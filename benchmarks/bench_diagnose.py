@@ -143,10 +143,10 @@ def main():
     for path, call, d, r, ld in rows:
         print(f"| {path} | {call} | {d:.2f} | {r:.2f} | {d + r:.2f} | {ld:.2f} |")
     for path in ("new", "old"):
-        ts = [d + r for p, c, d, r, _ in rows if p == path and c != "first call"]
-        if ts:
-            print(f"{path}: best later call {min(ts):.2f} s (diagnose {min(d for p, c, d, r, _ in rows if p == path and c != 'first call'):.2f}, "
-                  f"report {min(r for p, c, d, r, _ in rows if p == path and c != 'first call'):.2f})")
+        later = [(d, r) for p, c, d, r, _ in rows if p == path and c != "first call"]
+        if later:
+            print(f"{path}: best later call {min(d + r for d, r in later):.2f} s (diagnose "
+                  f"{min(d for d, _ in later):.2f}, report {min(r for _, r in later):.2f})")
     print("PNG sizes [kB]: " + ", ".join(f"{k} {v / 1e3:.0f}" for k, v in sorted(reps[False][1].items())))
     if paths is not None:
         same, rel = agreement(reps[False][0], reps[True][0])
