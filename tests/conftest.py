@@ -1,4 +1,32 @@
-"""Shared pytest setup: float64 JAX everywhere (float32 tests cast explicitly)."""
-import jax
+"""Shared pytest setup: float64 JAX everywhere (float32 tests cast explicitly), and one JAX
+compilation cache for the test session.
+
+The cache is a fresh temporary folder made by the first pytest process (the xdist controller, or
+the only process with ``-n 0``) before JAX is imported; the workers and the commands the tests
+run as subprocesses inherit it, so a program compiled once (the exported step, the plant) is
+not compiled again in another process. It is removed at the end of the session; a cache folder
+given in ``JAX_COMPILATION_CACHE_DIR`` is used as is. Tests that time compilation run their
+subprocesses without it (``NO_CACHE_ENV``).
+"""
+import os
+import shutil
+import tempfile
+
+_OWN_CACHE = None
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    _OWN_CACHE = tempfile.mkdtemp(prefix="urhrc-test-jax-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+#: the environment for a subprocess whose compilation time a test measures (no shared cache)
+NO_CACHE_ENV = {k: v for k, v in os.environ.items()
+                if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None and not os.environ.get("PYTEST_XDIST_WORKER"):
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)

@@ -207,8 +207,9 @@ def test_a_long_command_is_never_silent(tmp_path):
     code = ("import sys, time; import jax, urhrc.runtime.cli, urhrc.runtime.export; "
             "print('IMPORTED', file=sys.stderr, flush=True); from urhrc.cli import main; "
             f"sys.exit(main(['export', '--out', {str(tmp_path / 'step.urhrc')!r}]))")
+    from conftest import NO_CACHE_ENV           # it times the compilation: no shared cache
     p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-                         cwd=tmp_path)
+                         cwd=tmp_path, env=NO_CACHE_ENV)
     stamps, lines = [], []
     try:
         for ln in p.stderr:

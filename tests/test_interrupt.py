@@ -24,7 +24,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _spawn(args, cwd):
-    env = dict(os.environ)
+    from conftest import NO_CACHE_ENV           # the offsets aim into compilation: no shared cache
+    env = dict(NO_CACHE_ENV)
     env.pop("URHRC_MALLOC_REEXEC", None)
     env.pop("URHRC_MALLOC", None)
     return subprocess.Popen([sys.executable, "-m", "urhrc", *args], cwd=cwd, stdout=subprocess.PIPE,
