@@ -123,6 +123,12 @@ def _load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+
+def _row(label, k, n, v) -> str:
+    """One table row: ticks/s best, median and in CPU time, compile time."""
+    return (f"| {label} | {k} | {n} | {n / min(v['wall']):,.0f} | {n / float(np.median(v['wall'])):,.0f} | "
+            f"{n / min(v['cpu']):,.0f} | {v['compile']:.1f} |")
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default=os.path.join(ROOT, "data", "models", "ur10e_full"))
@@ -158,6 +164,7 @@ def main(argv=None):
         n = arrays["t"].shape[0]
         for k, v in st.items():
             table.append((label, k, n, v))
+            print(_row(label, k, n, v), flush=True)          # as measured: a cut-off run still reports
         print(f"  {label}: split vs step scan: {_agree(st['split scan']['result'], st['step scan (old)']['result'])}; "
               f"{_load()}", flush=True)
         return st
@@ -170,6 +177,7 @@ def main(argv=None):
         ab = [np.broadcast_to(a[k], (B,) + a[k].shape).copy() for k in KEYS]
         sb = _time({"split scan, vmap": fb}, {"split scan, vmap": ab}, max(2, args.reps // 3))
         table.append((f"{what}, {rate:.4g} Hz", f"split scan, vmap over {B} recordings", B * N, sb["split scan, vmap"]))
+        print(_row(*table[-1]), flush=True)
     if args.duration:
         syn = moving(robot, args.duration)
         bench(f"model-made moving {args.duration:g} s, 500 Hz", robot, syn, 500.0)
@@ -198,9 +206,8 @@ def main(argv=None):
     t_loop = time.perf_counter() - t0
     print("\n| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |")
     print("|---|---|---:|---:|---:|---:|---:|")
-    for label, k, n, v in table:
-        print(f"| {label} | {k} | {n} | {n / min(v['wall']):,.0f} | {n / float(np.median(v['wall'])):,.0f} | "
-              f"{n / min(v['cpu']):,.0f} | {v['compile']:.1f} |")
+    for row in table:
+        print(_row(*row))
     print(f"| {what}, {rate:.4g} Hz | loop (runtime.Loop.tick, exported step) | {L - 1} | {(L - 1) / t_loop:,.0f} | - | - | - |")
     sp = st["split scan"]
     print(f"\nsplit scan / loop (1 recording): {(N / min(sp['wall'])) / ((L - 1) / t_loop):.0f}x; split vs loop over "

@@ -57,7 +57,17 @@ def main(argv=None):
     K = jnp.asarray(rob.drive_gain, fdt)
     xs = EffectInput(q=jnp.asarray(q, fdt), qd=jnp.asarray(qd, fdt), qdd=jnp.zeros((n, 6), fdt),
                      t=jnp.asarray(t, fdt), tau=jnp.zeros((n, 6), fdt), drive_gain=jnp.broadcast_to(K, (n, 6)))
-    rows = []
+    print(f"stateful effects over 50 s at 500 Hz ({n} samples), {'float32' if a.f32 else 'float64'}, "
+          f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+    print("| case | time after compilation [ms] |\n|---|---|", flush=True)
+
+    class Rows(list):
+        """Each row printed (flushed) as it is measured: a run cut off by a time limit still reports."""
+        def append(self, row):
+            super().append(row)
+            print(f"| {row[0]} | {row[1] * 1e3:.1f} |", flush=True)
+    rows = Rows()
     for kind, p in (("memory_friction", dict(fh=0.3, delta=1e-3, alpha=45.0)),
                     ("backlash", dict(fb=0.3, beta=2e-3, alpha=45.0))):
         tp = REGISTRY[kind]
@@ -85,12 +95,6 @@ def main(argv=None):
             return jnp.sum((fx.recording_currents(r, xs.t, xs.q, xs.qd, xs.qdd, i_rigid) - target) ** 2)
         g = jax.jit(jax.grad(loss))
         rows.append((f"{kind}, 6 joints, grad of a squared error", _best(g, robk, repeats=a.repeats)))
-    print(f"stateful effects over 50 s at 500 Hz ({n} samples), {'float32' if a.f32 else 'float64'}, "
-          f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
-    print("| case | time after compilation [ms] |\n|---|---|")
-    for name, s in rows:
-        print(f"| {name} | {s * 1e3:.1f} |")
 
 
 if __name__ == "__main__":
