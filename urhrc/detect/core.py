@@ -116,7 +116,7 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
     from ..hrc import Measurement
     from ..hrc.detection import detection_update, safe_norm, thresholds
     from ..hrc.residual import model_torques, residual_beta, residual_recursion
-    from ..hrc.step import GAP, OK, _select, admit, ft_joint_torque, sanitise, step_kinematics
+    from ..hrc.step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
     from ..model import effects as fx
     from ..model.small import mv
     from ..runtime.export import build_hrc_step
@@ -173,14 +173,14 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
             if stateful:
                 tau, tau_f, fx_new = model_torques(robot_m, fx_state, x["t"], x["q"], x["qd"], x["current"], dts)
                 beta = residual_beta(x["ctq"], x["g"], tau_f, tau, x["tau_e"])
-                fx_state = _select(ok, fx_new, fx_state)
+                fx_state = select(ok, fx_new, fx_state)
             else:
                 beta = x["beta"]
             r = jnp.where(ok, residual_recursion(r_prev, p_prev, x["p"], beta, dts, gain, method), r_prev)
             p_prev = jnp.where(resync, x["p"], p_prev)
             t_prev = jnp.where(resync, x["t"], t_prev)
             det_new, _ = detection_update(det, r, x["qd"], dts, params.detection, load=x["load"])
-            det = _select(ok, det_new, det)
+            det = select(ok, det_new, det)
             return ravel_pytree((r, p_prev, t_prev, fx_state, det))[0], ravel_pytree(report(r, det, reason))[0]
 
         _, yf = jax.lax.scan(body, flat0, rows, unroll=SCAN_UNROLL)

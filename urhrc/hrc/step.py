@@ -98,9 +98,14 @@ class HRCStep(NamedTuple):
     reasons: dict
 
 
-def _select(ok, a, b):
+def select(ok, a, b):
+    """The pytree ``a`` where ``ok`` (a scalar bool), else ``b`` (leaf by leaf): a rejected tick
+    keeps the previous state."""
     import jax
     return jax.tree_util.tree_map(lambda x, y: jnp.where(ok, x, y), a, b)
+
+
+_select = select
 
 
 # The state-free pieces of one tick, module-level so that a whole recording can evaluate them for

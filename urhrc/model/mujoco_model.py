@@ -27,7 +27,8 @@ import numpy as np
 from .kinematics import dh_transform
 from .robot import Robot, RobotDescriptionError
 
-_LINK_RADIUS = (0.06, 0.06, 0.05, 0.045, 0.045, 0.04)
+LINK_RADIUS = (0.06, 0.06, 0.05, 0.045, 0.045, 0.04)   #: capsule radius per link [m]
+_LINK_RADIUS = LINK_RADIUS
 
 
 def _dh_np(a, alpha, d, theta):
@@ -77,7 +78,7 @@ def _rigid_folded(robot: Robot):
 
 
 def build_spec(robot: Robot, timestep: float = 0.002, integrator: str = "implicitfast",
-               link_radius=_LINK_RADIUS):
+               link_radius=LINK_RADIUS):
     """An ``mujoco.MjSpec`` of the robot (edit it further, then ``.compile()``).
 
     Args:

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..model.kinematics import flange_pose, linear_jacobian
+from ..model.kinematics import dh_transform, flange_pose, linear_jacobian
 from ..sim.plant import Plant
 from ..sim.truth import paper_truth
 
@@ -385,9 +385,7 @@ def np_sensor_rotation(robot, q):
     dh = np.asarray(robot.dh, float)
     for i in range(dh.shape[0]):
         a, al, d, off = dh[i]
-        th = q[i] + off
-        ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
-        T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+        T = T @ dh_transform(float(a), float(al), float(d), float(q[i] + off), xp=np)
     T = T @ np.asarray(robot.flange, float) @ np.asarray(robot.sensor, float)
     return T[:3, :3]
 

@@ -9,7 +9,7 @@ simulated robot) plus a static ``duration`` [s]. Each row holds
   or a random smooth trajectory; the initial state is ``(q_ref(0), qd_ref(0))``;
 * up to ``C`` **body contacts** (``contact_*`` fields), one after the other (never
   overlapping), each on link 2..6 at a point on that link's capsule surface
-  (:data:`urhrc.model.mujoco_model._LINK_RADIUS`), given in DH frame ``link``
+  (:data:`urhrc.model.mujoco_model.LINK_RADIUS`), given in DH frame ``link``
   coordinates, pushing along a direction fixed in that frame (pointing into the surface),
   magnitude 5-80 N, with an impulse (50-200 ms), ramp or sustained-push (2-4 s) profile;
 * a **polishing wrench** on the held part (``polish_*``): force ~20 N with peaks to 35 N in
@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model.catalog import ur10
-from ..model.mujoco_model import _LINK_RADIUS, _dh_np
+from ..model.kinematics import dh_transform
+from ..model.mujoco_model import LINK_RADIUS
 from ..model.robot import Robot
 
 #: motion codes
@@ -212,7 +213,7 @@ def load_at(s: Scenario, t) -> Load:
 
 
 # ---------------------------------------------------------------- capsule geometry
-def capsule_table(robot: Robot, link_radius=_LINK_RADIUS):
+def capsule_table(robot: Robot, link_radius=LINK_RADIUS):
     """Per link 1..6: the link-axis capsule segments of :mod:`urhrc.model.mujoco_model`.
 
     Returns numpy arrays ``(seg_a (6, 2, 3), seg_b (6, 2, 3), seg_r (6, 2), R (6, 3, 3), p (6, 3))``:
@@ -225,7 +226,7 @@ def capsule_table(robot: Robot, link_radius=_LINK_RADIUS):
     A = np.zeros((n, 2, 3)); Bp = np.zeros((n, 2, 3)); Rr = np.zeros((n, 2))
     Rs = np.zeros((n, 3, 3)); ps = np.zeros((n, 3))
     for i in range(n):
-        X = _dh_np(*dh[i])
+        X = dh_transform(*(float(v) for v in dh[i]), xp=np)
         r = float(link_radius[i % len(link_radius)])
         p = X[:3, 3]
         segs = [(np.zeros(3), np.array([0, 0, X[2, 3]])), (np.array([0, 0, X[2, 3]]), p)]
