@@ -196,8 +196,9 @@ def test_exported_step_carries_every_kind(tmp_path):
     # G = 3.6 for 0.4 s: the unexplained torque is 76 % built up without the effects, ~0 with them
     # (to the O(dt) of the momentum difference along the motion)
     r1, r0 = np.abs(np.asarray(out)[a:b]), np.abs(np.asarray(out0)[a:b])
-    # (measured: 1e-8 N m on joints 1-5, 1.6e-3 on joint 6, whose dead zone is inverted at its
-    # edge; a kind left out would leave > 0.04 N m: K * 0.005 A of test_every_kind_is_visible)
+    # (measured: 1e-8 N m on joints 1-5, 1.6e-3 on joint 6, which carries the dead zone, memory
+    # friction and viscous terms; a kind left out would leave > 0.04 N m: K * 0.005 A, see
+    # test_every_kind_is_visible_or_refused)
     assert r0.max() > 1.0, r0
     assert r1.max() < 1e-3 * r0.max(), (r1, r0)
     for kind in sorted(set(fx.REGISTRY) - set(kinds)):
