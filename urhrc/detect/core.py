@@ -202,21 +202,8 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
 
 def replay_function_step(robot, gains: dict, rate: float, extra: dict | None = None):
     """:func:`replay_function` evaluated as the step itself: ``update`` scanned row by row (the
-    reference of the re-arrangement, and the old path; ~3x slower on a CPU). Same signature and
-    outputs.
-
-    Args:
-      robot: :class:`urhrc.Robot`. gains: resolved (``resolve_gains``). rate: [Hz].
-      extra: detector keys beyond ``GAINS_SCHEMA`` (:func:`split_gains`).
-
-    Returns:
-      ``run(q, qd, current, wrench, t, params=None)`` (``params``: an
-      :class:`~urhrc.hrc.step.HRCParams` to use instead of the gains', e.g. traced for a sweep;
-      see :func:`step_params`); its dict holds per row: ``r`` (N, n) [N m], ``r_norm`` (N,), ``contact`` (N,)
-      bool, ``link`` (N,) int32 (1..n, 0: none), ``raw`` (N,) bool, ``joint`` (N, n) bool,
-      ``th`` (N, n) the on-thresholds in force [N m], ``baseline`` (N, n) [N m], ``reason``
-      (N,) int32, ``valid`` (N,) bool.
-    """
+    reference of the re-arrangement, and the old path; ~3x slower on a CPU). Same arguments,
+    signature and outputs as :func:`replay_function`."""
     import jax
     import jax.numpy as jnp
     from ..hrc import Measurement

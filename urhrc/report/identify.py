@@ -2,7 +2,6 @@
 (``urhrc identify``'s ``report.md`` and ``summary.json``)."""
 from __future__ import annotations
 
-import functools
 import json
 from pathlib import Path
 
@@ -13,20 +12,6 @@ from ..io.documents import jsonable as _j
 from ..model import gravity_paper as gp
 from ._mpl import pyplot as _plt
 
-
-def rms(x, axis=0):
-    """Root mean square along ``axis``."""
-    return np.sqrt(np.mean(np.square(np.asarray(x, float)), axis=axis))
-
-
-def x64(fn):
-    """Run ``fn`` with JAX float64 enabled."""
-    @functools.wraps(fn)
-    def wrapped(*a, **k):
-        with jax.enable_x64(True):
-            return fn(*a, **k)
-    return wrapped
-
 __all__ = ["table1", "table1_markdown", "figure_static", "figure_currents", "figure_friction",
            "write_report", "summary", "write_identify_report", "regime_table"]
 
@@ -34,10 +19,10 @@ __all__ = ["table1", "table1_markdown", "figure_static", "figure_currents", "fig
 _ext_coeffs = jax.jit(gp.extended_gravity_coefficients)
 
 
-@x64
 def table1(nominal, fit):
     """Rows ``(label, nominal, estimate, se)`` of Table 1 (extended gravity coefficients [A])."""
-    nom = np.asarray(_ext_coeffs(nominal))
+    with jax.enable_x64(True):
+        nom = np.asarray(_ext_coeffs(nominal))
     return [(lab, float(nom[k]), float(fit.coeffs[k]), float(fit.se[k])) for k, lab in enumerate(fit.labels)]
 
 
@@ -182,7 +167,7 @@ def write_report(out_dir, result, validation_sets: dict | None = None, title="Id
                             "With friction (cf. Fig. 9)")
             md += [f"## Validation `{name}`", "", f"![{name}](fig7_{name}.png)", f"![{name}](fig9_{name}.png)", ""]
             meas = p.current
-        val[name] = {k: rms(v - meas).tolist() for k, v in cur.items()}
+        val[name] = {k: np.sqrt(np.mean(np.square(v - meas), axis=0)).tolist() for k, v in cur.items()}  # RMS
         md += ["| model | " + " | ".join(f"J{j + 1}" for j in range(6)) + " |", "|---|" + "---:|" * 6]
         md += [f"| {k} | " + " | ".join(f"{x:.3f}" for x in v) + " |" for k, v in val[name].items()]
         md += ["", "(RMS current error [A])", ""]
