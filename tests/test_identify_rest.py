@@ -102,3 +102,29 @@ def test_cli_stage_says_what_it_chose(nominal):
     got = rest_stage(given, runs[:1], prog, rec, memory=False)
     np.testing.assert_allclose(np.asarray(got.friction.nu), 0.02)
     assert "no transfer check" in prog.lines[-1]
+
+
+def test_only_stops_after_a_recorded_motion_judge_the_choice(nominal):
+    """Planted truth: after their recorded motion the joints hold the band's centre (0 A); before
+    it (the first 2 s of each run) and through two runs where nothing moves they hold 0.46 A, what
+    a motion nobody recorded left them with, which is also what the given model (nu = 0.02) predicts
+    at rest. Judged on the stops whose history is in the file, the centre is chosen; judged on every
+    rest sample (as before), ``"rest"`` was chosen on every joint, at the unrecorded value."""
+    held = np.array([[0.1], [-0.1], [0.05]]) * np.ones((1, 6))
+    runs = _runs(nominal, np.zeros(6), held, seed=4)
+    still = []
+    rng = np.random.default_rng(5)
+    for k, p in enumerate(runs):
+        early = p.t < 2.0
+        p.current[early] += 0.46 - held[k]
+        z = np.zeros_like(p.q)
+        q = p.q[:1] + z
+        rigid = predict(nominal.replace(friction=Friction.zeros(6)), Prepared(p.t, q, z, z, z, z))
+        i = rigid + 0.46 + 0.01 * rng.standard_normal(q.shape)
+        still.append(Prepared(p.t, q, z, z, i, i))
+    given = nominal.replace(friction=Friction(nu=np.full(6, 0.02), **{k: v.copy() for k, v in TRUE.items()}))
+    rf = fit_rest(given, runs + still[:2], memory=False)
+    assert all(c in ("centre", "centre-refit") for c in rf.choice), rf.choice
+    fr = rf.robot.friction
+    at_rest = eq23(*(np.asarray(getattr(fr, k)) for k in ("a", "b", "S", "alpha", "nu")), 0.0, xp=np)
+    np.testing.assert_allclose(at_rest, 0.0, atol=0.1)

@@ -26,8 +26,12 @@ the plant and the exported step see the choice: it lives in ``Robot.friction``, 
 
 Each is scored, with friction with memory (:func:`~urhrc.identify.workflow.fit_memory_friction`)
 refitted on top, by leave-one-recording-out over the fit recordings: fitted on all but one,
-scored on the slow and rest samples (``|qd| <= MOVING``) of the one left out (mean square per
-recording, summed over recordings). Of the choices that do not raise the left-out moving score
+scored on the slow and rest samples (``|qd| <= MOVING``) of the one left out that come after the
+joint first moved in it (mean square per recording, summed over recordings). Before its first
+motion a joint holds what a motion nobody recorded left it with: no model, memoryless or not, can
+be judged there (the memory stage fits on the same samples); on the real UR10e these are most of
+the rest samples of the single-joint runs (the other five joints rest throughout), and scoring
+them kept ``"fitted"`` where the unfitted recordings favour the band's centre. Of the choices that do not raise the left-out moving score
 (the same on the moving samples) by more than ``max_moving`` (relative), the one with the lowest
 score is taken if it lowers the ``"fitted"`` score by more than ``min_gain`` (relative); else the
 joint keeps ``"fitted"``. The held-out recordings play no part.
@@ -60,7 +64,8 @@ class RestFit:
       robot: the model with the chosen eq. (23) (``robot.friction``; effects as given).
       choice: tuple of 6 names of :data:`CHOICES`.
       score: (5, 6) leave-one-recording-out score per choice (sum over left-out recordings of the
-        mean square error [A^2] on their slow and rest samples, with memory friction refitted).
+        mean square error [A^2] on their slow and rest samples after the joint first moved, with
+        memory friction refitted).
       moving: (5, 6) the same for the moving samples.
       rest_value: (5, 6) eq. (23) at ``qd = 0`` [A] per choice (fitted on all recordings).
     """
@@ -185,7 +190,8 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
             tr = [i for i in range(n) if i != k]
             cands = [_candidates(fr, [e[i] for i in tr], [qd[i] for i in tr], j) for j in range(6)]
             p = prepared[k]
-            slow, fast = np.abs(p.qd) <= MOVING, np.abs(p.qd) > MOVING
+            moved = np.cumsum(np.abs(p.qd) > MOVING, axis=0) > 0          # the joint's history is in the run
+            slow, fast = (np.abs(p.qd) <= MOVING) & moved, np.abs(p.qd) > MOVING
             for c in range(nc):
                 rb = _with_friction(base, [cands[j][c] for j in range(6)])
                 if memory:
