@@ -148,3 +148,29 @@ def test_is_command(monkeypatch, argv0, orig, want):
     monkeypatch.setattr(sys, "argv", [argv0])
     monkeypatch.setattr(sys, "orig_argv", orig)
     assert _interrupt.is_command() is want
+
+
+def _env_blocks_signals() -> bool:
+    try:
+        return subprocess.run(["env", "--block-signal=INT", "true"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not _env_blocks_signals(),
+                    reason="needs GNU env --block-signal (coreutils >= 8.31)")
+def test_ctrl_c_in_the_interpreter_start_up_with_the_signal_blocked():
+    """The README's way round Python's own start-up: started with SIGINT blocked, a Ctrl-C at
+    5 / 15 / 30 ms (before any urhrc code runs; without the block Python itself prints a traceback
+    there) waits until urhrc's handler is in, which unblocks it: exit 130, nothing on stderr."""
+    from conftest import NO_CACHE_ENV
+    procs = []
+    for off in (0.005, 0.015, 0.03):
+        p = subprocess.Popen(["env", "--block-signal=INT", sys.executable, "-m", "urhrc", "demo", "--duration", "1"],
+                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(NO_CACHE_ENV))
+        time.sleep(off)
+        p.send_signal(signal.SIGINT)
+        procs.append((off, p))
+    for off, p in procs:
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 130 and "Traceback" not in err and "Fatal" not in err, (off, p.returncode, err[-1500:])
