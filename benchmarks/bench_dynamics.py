@@ -32,6 +32,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 if "--latency-child" in sys.argv:        # must precede JAX's first computation
     jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime.low_latency_jax()
+    jax.config.update("jax_platforms", "cpu")   # CPU rows only; on a GPU machine the parent holds the GPU
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -102,12 +103,28 @@ def bench_pinocchio(robot, n_calls):
 
 
 def _latency_child(quick):
-    """Latency rows measured in a fresh process with async CPU dispatch off."""
+    """Latency rows measured in a fresh process with async CPU dispatch off: {dtype: (med, p99)},
+    or None (with a line on stderr) when the child fails."""
     import json
     import subprocess
     cmd = [sys.executable, os.path.abspath(__file__), "--latency-child"] + (["--quick"] if quick else [])
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        return json.loads(res.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        last = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        _say(f"the latency child (async dispatch off) failed, exit {res.returncode}: {last}")
+        return None
+
+
+def _say(msg):
+    """Progress on stderr (flushed), so the table on stdout stays one table."""
+    print(f"bench_dynamics: {msg}", file=sys.stderr, flush=True)
+
+
+def _x(v):
+    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
+    return "-" if v != v else (f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x")
 
 
 def main(argv=None):
@@ -128,13 +145,14 @@ def main(argv=None):
     print(f"# UR10; jax {jax.__version__}, {os.cpu_count()} CPU cores, quick={args.quick}", flush=True)
     try:
         import pinocchio
+    except ImportError:
+        pin_rate = float("nan")
+        print("# pinocchio not installed: its columns are '-' (pip install pin)", flush=True)
+    else:
+        _say(f"timing pinocchio ({n_pin} calls in a Python loop)")
         pin_rate = bench_pinocchio(robot, n_pin)
         print(f"# pinocchio {pinocchio.__version__} Python loop (crba + computeGeneralizedGravity + "
               f"computeCoriolisMatrix.T @ qd), float64: {pin_rate:,.0f} evals/s", flush=True)
-    except ImportError:
-        pin_rate = float("nan")
-        print("# pinocchio not installed: its column is '-' (pip install pin)", flush=True)
-    sync = None if args.no_latency else _latency_child(args.quick)
     hdr = ("device", "batch", "dtype", "public M+g+C^T qd evals/s", "dynamics_terms evals/s",
            "pinocchio loop evals/s", "public / pinocchio", "latency med / p99 [us]",
            "latency, async off [us]")
@@ -143,22 +161,28 @@ def main(argv=None):
     devs = [("cpu", cpu, 4096)]
     if jax.devices()[0].platform == "gpu":
         devs.append((f"gpu ({jax.devices()[0].device_kind})", jax.devices()[0], 65536))
+    sync = None
+    if not args.no_latency:
+        _say("latency with async dispatch off, in a child process (compiles dynamics_terms in float32 and float64)")
+        sync = _latency_child(args.quick)
     for name, dev, B in devs:
         for dtype in (jnp.float32, jnp.float64):
             dn = jnp.dtype(dtype).name
-            pub = bench_batched(robot, _public, B, dtype, reps, dev)
-            terms = bench_batched(robot, _terms, B, dtype, reps, dev)
-            if args.no_latency:
-                lat = lat_s = "-"
-            else:
-                med, p99 = bench_latency(robot, dtype, n_lat, dev)
-                lat = f"{med * 1e6:.1f} / {p99 * 1e6:.1f}"
-                lat_s = f"{sync[dn][0] * 1e6:.1f} / {sync[dn][1] * 1e6:.1f}" if name == "cpu" else "-"
+            with jax.default_device(dev):         # constants and all, on the row's device
+                _say(f"{name}, batch {B}, {dn}: compiling and timing the public functions, then dynamics_terms")
+                pub = bench_batched(robot, _public, B, dtype, reps, dev)
+                terms = bench_batched(robot, _terms, B, dtype, reps, dev)
+                if args.no_latency:
+                    lat = lat_s = "-"
+                else:
+                    _say(f"{name}, {dn}: latency of one unbatched call ({n_lat} calls)")
+                    med, p99 = bench_latency(robot, dtype, n_lat, dev)
+                    lat = f"{med * 1e6:.1f} / {p99 * 1e6:.1f}"
+                    lat_s = ("failed" if sync is None else f"{sync[dn][0] * 1e6:.1f} / {sync[dn][1] * 1e6:.1f}") \
+                        if name == "cpu" else "-"
             pin_s = "-" if pin_rate != pin_rate else f"{pin_rate:,.0f}"
-            ratio = "-" if pin_rate != pin_rate else f"{pub / pin_rate:.1f}x"
-            print(f"| {name} | {B} | {dn} | {pub:,.0f} | {terms:,.0f} | {pin_s} | {ratio} | {lat} | {lat_s} |",
+            print(f"| {name} | {B} | {dn} | {pub:,.0f} | {terms:,.0f} | {pin_s} | {_x(pub / pin_rate)} | {lat} | {lat_s} |",
                   flush=True)
-
 
 if __name__ == "__main__":
     main()
