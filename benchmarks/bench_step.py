@@ -37,6 +37,8 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_cpu_enable_async_dispatch", False)      # = urhrc.runtime.low_latency_jax()
+if "--rows-json" in sys.argv:      # the glibc child times a CPU row; on a GPU machine the parent holds the GPU
+    jax.config.update("jax_platforms", "cpu")
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -192,10 +194,20 @@ def bench_batch(device, batch, dtype, reps):
 
 
 def _glibc_flat_row(quick, calls=None):
-    """The flat float64 row again, in a child process that keeps glibc's malloc."""
+    """The flat float64 row again, in a child process that keeps glibc's malloc (None, with a
+    line on stderr, if the child fails)."""
     argv = [os.path.abspath(__file__), "--rows-json"] + (["--quick"] if quick else []) \
         + ([f"--calls={calls}"] if calls else [])
-    return tuple(run_with_system_malloc(argv, "ROW"))
+    try:
+        return tuple(run_with_system_malloc(argv, "ROW"))
+    except Exception as e:  # noqa: BLE001 - any failure of the child: the row is skipped, the rest runs
+        _say(f"the glibc-malloc child failed: {(str(e).strip().splitlines() or [repr(e)])[-1]}")
+        return None
+
+
+def _say(msg):
+    """Progress on stderr (flushed): what is compiled and timed next."""
+    print(f"bench_step: {msg}", file=sys.stderr, flush=True)
 
 
 def main():
@@ -230,32 +242,45 @@ def main():
     def emit(row):                      # each row as it completes: a run cut off still reports
         rows.append(row)
         print(line(*row), flush=True)
-    for dt_ in (np.float64, np.float32):
-        p50, p99, mx = bench_jax(n, dt_)
-        emit(("cpu", "jax jit step (pytrees)", 1, np.dtype(dt_).name, p50, p99, mx, 1e6 / p50))
-    for dt_ in (np.float64, np.float32):
-        p50, p99, mx = bench_jax(n, dt_, flat=True)
-        emit(("cpu", f"jax jit step (flat arrays, as exported), {alloc}", 1, np.dtype(dt_).name, p50,
-              p99, mx, 1e6 / p50))
-        if dt_ == np.float64 and alloc != "glibc malloc":
-            p50, p99, mx = _glibc_flat_row(args.quick, args.calls)
-            emit(("cpu", "jax jit step (flat arrays, as exported), glibc malloc (child process)", 1,
-                  "float64", p50, p99, mx, 1e6 / p50))
-    try:
-        import pinocchio  # noqa: F401
-        p50, p99, mx = bench_pinocchio(n)
-        emit(("cpu", "pinocchio+numpy step", 1, "float64", p50, p99, mx, 1e6 / p50))
-    except ImportError:
-        print("| cpu | pinocchio+numpy step: skipped, pinocchio is not installed (pip install pin) | | | | | | |",
-              flush=True)
-    for dt_ in (np.float64, np.float32):
-        per, thr = bench_batch(cpu, args.cpu_batch, dt_, reps=20)
-        emit(("cpu", "jax jit vmap step", args.cpu_batch, np.dtype(dt_).name, per * 1e6, np.nan, np.nan, thr))
+    with jax.default_device(cpu):       # the single-call rows are CPU rows also where a GPU is the default
+        for dt_ in (np.float64, np.float32):
+            _say(f"compiling and timing the pytree step, {np.dtype(dt_).name} ({n:,} calls)")
+            p50, p99, mx = bench_jax(n, dt_)
+            emit(("cpu", "jax jit step (pytrees)", 1, np.dtype(dt_).name, p50, p99, mx, 1e6 / p50))
+        for dt_ in (np.float64, np.float32):
+            _say(f"compiling and timing the flat-array step, {np.dtype(dt_).name} ({n:,} calls)")
+            p50, p99, mx = bench_jax(n, dt_, flat=True)
+            emit(("cpu", f"jax jit step (flat arrays, as exported), {alloc}", 1, np.dtype(dt_).name, p50,
+                  p99, mx, 1e6 / p50))
+            if dt_ == np.float64 and alloc != "glibc malloc":
+                _say("the flat float64 step again in a child process with glibc's malloc (it compiles again)")
+                row = _glibc_flat_row(args.quick, args.calls)
+                if row is None:
+                    print("| cpu | jax jit step (flat arrays, as exported), glibc malloc (child process): failed, "
+                          "see stderr | | | | | | |", flush=True)
+                else:
+                    p50, p99, mx = row
+                    emit(("cpu", "jax jit step (flat arrays, as exported), glibc malloc (child process)", 1,
+                          "float64", p50, p99, mx, 1e6 / p50))
+        try:
+            import pinocchio  # noqa: F401
+        except ImportError:
+            print("| cpu | pinocchio+numpy step: skipped, pinocchio is not installed (pip install pin) | | | | | | |",
+                  flush=True)
+        else:
+            _say(f"timing the pinocchio+numpy step ({n:,} calls)")
+            p50, p99, mx = bench_pinocchio(n)
+            emit(("cpu", "pinocchio+numpy step", 1, "float64", p50, p99, mx, 1e6 / p50))
+        for dt_ in (np.float64, np.float32):
+            _say(f"compiling and timing the vmapped step on the CPU, batch {args.cpu_batch}, {np.dtype(dt_).name}")
+            per, thr = bench_batch(cpu, args.cpu_batch, dt_, reps=20)
+            emit(("cpu", "jax jit vmap step", args.cpu_batch, np.dtype(dt_).name, per * 1e6, np.nan, np.nan, thr))
     try:
         gpus = jax.devices("gpu")
     except RuntimeError:
         gpus = []
     for dt_ in ((np.float32, np.float64) if gpus else ()):
+        _say(f"compiling and timing the vmapped step on the GPU, batch {args.gpu_batch}, {np.dtype(dt_).name}")
         per, thr = bench_batch(gpus[0], args.gpu_batch, dt_, reps=50)
         emit((f"gpu ({gpus[0].device_kind})", "jax jit vmap step", args.gpu_batch, np.dtype(dt_).name,
               per * 1e6, np.nan, np.nan, thr))
