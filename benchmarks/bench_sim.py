@@ -80,6 +80,10 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="*", default=None)
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds per scenario")
     args = ap.parse_args(argv)
+    why_c = _missing("mujoco")
+    if why_c:                           # the plant is a MuJoCo model: nothing runs without it
+        print(f"bench_sim: needs mujoco ({why_c}); fix: pip install mujoco mujoco-mjx", file=sys.stderr)
+        return 2
     if args.x64:
         jax.config.update("jax_enable_x64", True)
     gpu = jax.default_backend() == "gpu"
@@ -95,7 +99,6 @@ def main(argv=None):
     device = jax.devices()[0].device_kind if gpu else f"cpu x{os.cpu_count()}"
     threads = os.cpu_count() or 1
     plant = sim.Plant(urhrc.ur10(), truth=sim.paper_truth())
-    rows = []
     steps = lambda b: b * int(round(duration / dt))  # noqa: E731
     head = f"{'engine':36s} {'device':22s} {'batch':>7s} {'dtype':8s} {'steps/s':>12s} {'sim s/s':>10s}  comparison"
     print(f"bench_sim: horizon {duration:g} s, physics dt {dt:g} s, control every step", flush=True)
@@ -103,35 +106,34 @@ def main(argv=None):
     print("-" * len(head), flush=True)
 
     def emit(row):                      # each row as it completes: a run cut off still reports
-        rows.append(row)
         e, dev, b, dt_, sps, sss, cmp = row
         print(f"{e:36s} {dev:22s} {b:7d} {dt_:8s} {sps:12.0f} {sss:10.2f}  {cmp}", flush=True)
 
     def skip(engine, why):
         print(f"{engine:36s} skipped: {why}", flush=True)
-    have_mjx, have_c = _have("mujoco.mjx"), _have("mujoco.rollout")
+    why_mjx, why_roll = _missing("mujoco.mjx"), _missing("mujoco.rollout")
     for b in batches:
         wall = None
-        if have_mjx:
+        if not why_mjx:
+            _say(f"mjx rollout, batch {b}: compiling ({int(round(duration / dt))} steps), then timing a second call")
             wall, compile_s, ok = _mjx(plant, b, duration, dt)
             emit(("mjx rollout (closed loop)", device, b, dtype, steps(b) / wall, b * duration / wall,
                   f"compile {compile_s:.1f} s" + ("" if ok else " NON-FINITE")))
         else:
-            skip("mjx rollout (closed loop)", "mujoco-mjx is not installed (pip install mujoco-mjx)")
-        if have_c:
+            skip("mjx rollout (closed loop)", f"mujoco.mjx does not import ({why_mjx}; pip install mujoco-mjx)")
+        if not why_roll:
+            _say(f"mujoco.rollout (open loop), batch {b}, {threads} threads")
             wall_c = _c_open_loop(plant, b, duration, dt, threads)
             emit(("mujoco.rollout (open loop)", f"cpu x{threads} threads", b, "float64",
                   steps(b) / wall_c, b * duration / wall_c, "" if wall is None else _ratio(wall_c, wall)))
         else:
-            skip("mujoco.rollout (open loop)", "mujoco (with mujoco.rollout) is not installed")
+            skip("mujoco.rollout (open loop)", f"mujoco.rollout does not import ({why_roll})")
     bc = min(8, batches[0])
-    if have_c:
-        wall = _c_closed(plant, bc, duration, dt)
-        emit(("urhrc mujoco backend (closed loop)", "cpu, python-stepped", bc, str(jax.numpy.zeros(()).dtype),
-              steps(bc) / wall, bc * duration / wall, ""))
-    else:
-        skip("urhrc mujoco backend (closed loop)", "mujoco is not installed")
-    return rows
+    _say(f"urhrc mujoco backend, batch {bc}: compiling the controller, then timing")
+    wall = _c_closed(plant, bc, duration, dt)
+    emit(("urhrc mujoco backend (closed loop)", "cpu, python-stepped", bc, str(jax.numpy.zeros(()).dtype),
+          steps(bc) / wall, bc * duration / wall, ""))
+    return 0
 
 
 def _ratio(wall_c, wall_mjx):
@@ -141,14 +143,20 @@ def _ratio(wall_c, wall_mjx):
     return f"mjx = {x(r)} C open loop" if r >= 1 else f"C open loop = {x(1 / r)} mjx"
 
 
-def _have(module):
+def _say(msg):
+    """Progress on stderr (flushed): what is compiled or run next."""
+    print(f"bench_sim: {msg}", file=sys.stderr, flush=True)
+
+
+def _missing(module):
+    """Why ``module`` does not import (one line), or "" if it does."""
     import importlib
     try:
         importlib.import_module(module)
-        return True
-    except ImportError:
-        return False
+        return ""
+    except Exception as e:  # noqa: BLE001 - not installed, or installed but broken (a version mismatch)
+        return f"{type(e).__name__}: {e}".splitlines()[0]
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
