@@ -123,6 +123,16 @@ def _load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def _say(msg):
+    """Progress on stderr (flushed): what is compiled or run next."""
+    print(f"bench_detect: {msg}", file=sys.stderr, flush=True)
+
+
+def _x(v):
+    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
+    return f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
+
+
 
 def _row(label, k, n, v) -> str:
     """One table row: ticks/s best, median and in CPU time, compile time."""
@@ -153,6 +163,9 @@ def main(argv=None):
     print(f"bench_detect: robot {robot.name} ({os.path.basename(str(args.robot))}), float64, gains "
           f"{os.path.basename(args.gains)}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPU(s), "
           f"jax {jax.__version__} on {jax.default_backend()}; {_load()}", flush=True)
+    head = ("| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |\n"
+            "|---|---|---:|---:|---:|---:|---:|")
+    print(head, flush=True)             # rows follow as they are measured; the whole table again at the end
     table = []
 
     def bench(label, rob, arrays, rate_):
@@ -160,6 +173,7 @@ def main(argv=None):
         fns = {"split scan": jax.jit(core.replay_function(r_, g_, rate_, e_)),
                "step scan (old)": jax.jit(core.replay_function_step(r_, g_, rate_, e_))}
         x = [arrays[k] for k in KEYS]
+        _say(f"{label}: compiling the split scan, then the step scan (old); then {args.reps} timed rounds")
         st = _time(fns, {k: x for k in fns}, args.reps)
         n = arrays["t"].shape[0]
         for k, v in st.items():
@@ -175,10 +189,12 @@ def main(argv=None):
         B = args.batch
         fb = jax.jit(jax.vmap(core.replay_function(robot, gains, rate, extra)))
         ab = [np.broadcast_to(a[k], (B,) + a[k].shape).copy() for k in KEYS]
+        _say(f"compiling the split scan vmapped over {B} recordings")
         sb = _time({"split scan, vmap": fb}, {"split scan, vmap": ab}, max(2, args.reps // 3))
         table.append((f"{what}, {rate:.4g} Hz", f"split scan, vmap over {B} recordings", B * N, sb["split scan, vmap"]))
         print(_row(*table[-1]), flush=True)
     if args.duration:
+        _say(f"making the model-made {args.duration:g} s, 500 Hz recording")
         syn = moving(robot, args.duration)
         bench(f"model-made moving {args.duration:g} s, 500 Hz", robot, syn, 500.0)
         if args.memory:
@@ -187,6 +203,7 @@ def main(argv=None):
                                         fx.make("memory_friction", joint=2, fh=0.3, delta=0.002, alpha=40.0)))
             bench(f"model-made moving {args.duration:g} s, 500 Hz, memory friction j2, j3", rm, syn, 500.0)
     # --- Python loop through runtime.Loop with the exported step
+    _say(f"exporting the step for the loop replay ({min(N, args.loop_rows or N)} rows)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         stp = export_step(robot, gains, rate)
@@ -204,13 +221,14 @@ def main(argv=None):
         ref["r"][k], ref["contact"][k], ref["link"][k], ref["reason"][k] = (info["r"], info["contact"], info["link"],
                                                                             info["reason"])
     t_loop = time.perf_counter() - t0
-    print("\n| recording | path | ticks | ticks/s best | ticks/s median | ticks/s CPU time | compile [s] |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    loop_row = f"| {what}, {rate:.4g} Hz | loop (runtime.Loop.tick, exported step) | {L - 1} | {(L - 1) / t_loop:,.0f} | - | - | - |"
+    print(loop_row, flush=True)
+    print("\n" + head)                 # the table in one piece (the lines above interleave the agreement notes)
     for row in table:
         print(_row(*row))
-    print(f"| {what}, {rate:.4g} Hz | loop (runtime.Loop.tick, exported step) | {L - 1} | {(L - 1) / t_loop:,.0f} | - | - | - |")
+    print(loop_row)
     sp = st["split scan"]
-    print(f"\nsplit scan / loop (1 recording): {(N / min(sp['wall'])) / ((L - 1) / t_loop):.0f}x; split vs loop over "
+    print(f"\nsplit scan / loop (1 recording): {_x((N / min(sp['wall'])) / ((L - 1) / t_loop))}; split vs loop over "
           f"{L} rows: {_agree(out, ref, L)}; {_load()}")
     return 0
 
