@@ -1,6 +1,6 @@
 """Benchmark: the stateful effects (``memory_friction``, ``backlash``) over a 50 s, 500 Hz recording.
 
-25,000 samples; times after compilation (best of ``--repeats``), CPU, float64 unless
+25,000 samples; times after compilation (best of ``--repeats``), on JAX's default device, float64 unless
 ``--f32``. Rows:
 
 * one joint, ``jax.lax.scan`` of the kind's own ``update`` (what every consumer runs);
@@ -58,8 +58,8 @@ def main(argv=None):
     xs = EffectInput(q=jnp.asarray(q, fdt), qd=jnp.asarray(qd, fdt), qdd=jnp.zeros((n, 6), fdt),
                      t=jnp.asarray(t, fdt), tau=jnp.zeros((n, 6), fdt), drive_gain=jnp.broadcast_to(K, (n, 6)))
     print(f"stateful effects over 50 s at 500 Hz ({n} samples), {'float32' if a.f32 else 'float64'}, "
-          f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+          f"jax {jax.__version__} on {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+          f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     print("| case | time after compilation [ms] |\n|---|---|", flush=True)
 
     class Rows(list):
