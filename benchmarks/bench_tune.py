@@ -21,9 +21,23 @@ import time
 import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from urhrc import sim  # noqa: E402
-from urhrc.tune import objective as ob  # noqa: E402
-from urhrc.tune.optimize import tune  # noqa: E402
+try:
+    from urhrc import sim
+    from urhrc.tune import objective as ob
+    from urhrc.tune.optimize import tune
+except ImportError as e:                 # optax (the optimiser) missing: one line, not a traceback
+    print(f"bench_tune: {e.name or e} does not import ({e}); fix: pip install {e.name or 'it'}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _missing(module):
+    """Why ``module`` does not import (one line), or "" if it does."""
+    import importlib
+    try:
+        importlib.import_module(module)
+        return ""
+    except Exception as e:  # noqa: BLE001 - not installed, or installed but broken (a version mismatch)
+        return f"{type(e).__name__}: {e}".splitlines()[0]
 
 
 def main(argv=None):
@@ -40,6 +54,13 @@ def main(argv=None):
     p.add_argument("--x64", action="store_true")
     p.add_argument("--json", default=None, help="write the numbers here")
     a = p.parse_args(argv)
+    backend = a.backend or ("mjx" if gpu else "mujoco")      # sim.rollout's default
+    for mod, pkg in (("mujoco", "mujoco"),) + ((("mujoco.mjx", "mujoco-mjx"),) if backend == "mjx" else ()):
+        why = _missing(mod)
+        if why:                          # the plant is a MuJoCo model (and MJX steps it on the GPU)
+            print(f"bench_tune: needs {mod} for the {backend} rollouts ({why}); fix: pip install {pkg}",
+                  file=sys.stderr)
+            return 2
     if a.x64:
         jax.config.update("jax_enable_x64", True)
     mesh = None
@@ -75,7 +96,8 @@ def main(argv=None):
     if a.json:
         with open(a.json, "w") as f:
             json.dump(out, f, indent=2)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
