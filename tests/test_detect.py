@@ -325,7 +325,7 @@ def test_cli(tmp_path, capsys, robot):
         code, _, err = _cli(base + extra + ["--no-figure"], capsys)
         assert code == 2 and what in err and len(err.strip().splitlines()) == 1, err
     code, _, err = _cli([tmp_path / "missing.csv", "--robot", "ur10e"], capsys)
-    assert code == 2 and "missing.csv" in err
+    assert code == 2 and "missing.csv" in err and "fix:" in err
     bad = tmp_path / "bad.json"
     bad.write_text('{"th_move": -1}')
     code, _, err = _cli([rec, "--robot", MODEL, "--gains", bad], capsys)

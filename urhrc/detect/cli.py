@@ -75,7 +75,7 @@ def main_detect(argv=None) -> int:
         return _fail(f"--events given {len(args.events)} time(s) for {len(args.recordings)} recording(s); "
                      "fix: one events file per recording, in the same order")
     if args.min_detection is not None and args.events is None:
-        return _fail("--min-detection needs --events (labelled contacts to detect)")
+        return _fail("--min-detection needs --events (labelled contacts to detect); fix: add --events ev.csv or drop --min-detection")
     for name, v in (("--min-detection", args.min_detection), ("--max-false", args.max_false)):
         if v is not None and not 0.0 <= v <= 1.0:
             return _fail(f"{name} must be a fraction in [0, 1], got {v:g}")
@@ -85,12 +85,13 @@ def main_detect(argv=None) -> int:
         datasets, events = [], []
         for k, path in enumerate(args.recordings):
             if not Path(path).exists():
-                raise ValueError(f"no such recording '{path}'")
+                raise ValueError(f"no such recording '{path}'; fix: check the path (a CSV or a urhrc log)")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 ds = io.load(path)
             if ds.n_joints != robot.n:
-                raise ValueError(f"'{path}' has {ds.n_joints} joints, robot '{robot.name}' has {robot.n}")
+                raise ValueError(f"'{path}' has {ds.n_joints} joints, robot '{robot.name}' has {robot.n}; "
+                                 "fix: give --robot the model of the robot that recorded it")
             rate = core.recording_rate(ds.t, args.rate, name=f"'{path}'")
             datasets.append((path, ds, rate))
             events.append(read_events(args.events[k]) if args.events else [])
