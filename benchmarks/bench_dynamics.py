@@ -159,13 +159,13 @@ def main(argv=None):
     print("| " + " | ".join(hdr) + " |")
     print("|" + "---|" * len(hdr), flush=True)
     devs = [("cpu", cpu, 4096)]
-    if jax.devices()[0].platform == "gpu":
-        devs.append((f"gpu ({jax.devices()[0].device_kind})", jax.devices()[0], 65536))
+    if jax.devices()[0].platform == "gpu":       # GPU rows first: the figures a short lease is for
+        devs.insert(0, (f"gpu ({jax.devices()[0].device_kind})", jax.devices()[0], 65536))
     sync = None
-    if not args.no_latency:
-        _say("latency with async dispatch off, in a child process (compiles dynamics_terms in float32 and float64)")
-        sync = _latency_child(args.quick)
     for name, dev, B in devs:
+        if name == "cpu" and not args.no_latency:
+            _say("latency with async dispatch off, in a child process (compiles dynamics_terms in float32 and float64)")
+            sync = _latency_child(args.quick)
         for dtype in (jnp.float32, jnp.float64):
             dn = jnp.dtype(dtype).name
             with jax.default_device(dev):         # constants and all, on the row's device
@@ -183,6 +183,7 @@ def main(argv=None):
             pin_s = "-" if pin_rate != pin_rate else f"{pin_rate:,.0f}"
             print(f"| {name} | {B} | {dn} | {pub:,.0f} | {terms:,.0f} | {pin_s} | {_x(pub / pin_rate)} | {lat} | {lat_s} |",
                   flush=True)
+
 
 if __name__ == "__main__":
     main()

@@ -242,6 +242,15 @@ def main():
     def emit(row):                      # each row as it completes: a run cut off still reports
         rows.append(row)
         print(line(*row), flush=True)
+    try:                                # GPU rows first: the figures a short lease is for
+        gpus = jax.devices("gpu")
+    except RuntimeError:
+        gpus = []
+    for dt_ in ((np.float32, np.float64) if gpus else ()):
+        _say(f"compiling and timing the vmapped step on the GPU, batch {args.gpu_batch}, {np.dtype(dt_).name}")
+        per, thr = bench_batch(gpus[0], args.gpu_batch, dt_, reps=50)
+        emit((f"gpu ({gpus[0].device_kind})", "jax jit vmap step", args.gpu_batch, np.dtype(dt_).name,
+              per * 1e6, np.nan, np.nan, thr))
     with jax.default_device(cpu):       # the single-call rows are CPU rows also where a GPU is the default
         for dt_ in (np.float64, np.float32):
             _say(f"compiling and timing the pytree step, {np.dtype(dt_).name} ({n:,} calls)")
@@ -275,15 +284,6 @@ def main():
             _say(f"compiling and timing the vmapped step on the CPU, batch {args.cpu_batch}, {np.dtype(dt_).name}")
             per, thr = bench_batch(cpu, args.cpu_batch, dt_, reps=20)
             emit(("cpu", "jax jit vmap step", args.cpu_batch, np.dtype(dt_).name, per * 1e6, np.nan, np.nan, thr))
-    try:
-        gpus = jax.devices("gpu")
-    except RuntimeError:
-        gpus = []
-    for dt_ in ((np.float32, np.float64) if gpus else ()):
-        _say(f"compiling and timing the vmapped step on the GPU, batch {args.gpu_batch}, {np.dtype(dt_).name}")
-        per, thr = bench_batch(gpus[0], args.gpu_batch, dt_, reps=50)
-        emit((f"gpu ({gpus[0].device_kind})", "jax jit vmap step", args.gpu_batch, np.dtype(dt_).name,
-              per * 1e6, np.nan, np.nan, thr))
     lines = [head, sep] + [line(*r) for r in rows]
     if args.results:
         path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "RESULTS.md")
