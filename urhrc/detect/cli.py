@@ -9,7 +9,6 @@ detection metrics. Exit status: 0 ok, 1 a ``--min-detection`` / ``--max-false`` 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import warnings
@@ -18,14 +17,9 @@ from pathlib import Path
 import numpy as np
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):          # one line, exit 2
-        print(f"urhrc detect: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def detect_parser():
-    p = _Parser(prog="urhrc detect", description="contact detection over recordings, scored against labelled events")
+    from ..cli import ArgumentParser          # one-line errors, exit 2, like every command
+    p = ArgumentParser(prog="urhrc detect", description="contact detection over recordings, scored against labelled events")
     p.add_argument("recordings", nargs="+", metavar="RECORDING",
                    help="UR10e 31-column log, ur_rtde CSV or urhrc .csv/.npz")
     p.add_argument("--robot", required=True, help="ur10, ur10e or a model folder (robot.json), as `urhrc export --robot`")

@@ -153,7 +153,7 @@ def load(path, robot: str | None = None, *, format: str | None = None,
         raise ValueError(f"on_nonfinite must be 'error' or 'drop', got {on_nonfinite!r}")
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"no such measurement file: '{path}'")
+        raise FileNotFoundError(f"no such measurement file: '{path}'; fix: check the path")
     if path.is_dir():
         raise DataFileError("is a directory, not a measurement file", path,
                             hint="pass one of the .csv/.npz files inside it")

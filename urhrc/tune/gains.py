@@ -69,7 +69,7 @@ def apply_overrides(gains: dict, spec: str | None) -> dict:
             raise GainsError(f"override {item!r}: expected key=value")
         k, v = (s.strip() for s in item.split("=", 1))
         if k not in _VEC and k not in _NUM:
-            raise GainsError(f"override: unknown gain {k!r}; known: {list(_VEC) + list(_NUM)}")
+            raise GainsError(f"override: unknown gain {k!r}; known: {', '.join(list(_VEC) + list(_NUM))}")
         if k in _VEC:
             g[k] = [float(x) for x in np.broadcast_to(np.asarray(v.split(":"), float), (_VEC[k],))]
         else:

@@ -34,7 +34,7 @@ def parse_grid(spec: str) -> dict:
             raise ValueError(f"grid item {item!r}: expected name=lo:hi:count")
         k, v = (s.strip() for s in item.split("=", 1))
         if k not in SWEEPABLE:
-            raise ValueError(f"grid: unknown gain {k!r}; sweepable: {list(SWEEPABLE)}")
+            raise ValueError(f"grid: unknown gain {k!r}; sweepable: {', '.join(SWEEPABLE)}")
         parts = v.split(":")
         try:
             if len(parts) == 3:
