@@ -7,10 +7,11 @@
 # A stage ends by BUDGET seconds (default 570) after the script starts: each step runs under
 # min(its own limit, what is left), so the call returns inside run's 600 s with every log.
 # SMOKE=1 runs every step at toy sizes (a local check of the script, on CPU, in a few minutes).
+# GPU_ENV=file sources that instead of gpu_env.sh (a machine whose Python the cp312 wheels don't fit).
 set -o pipefail
 START=$SECONDS
 BUDGET=${BUDGET:-570}
-. benchmarks/gpu_env.sh || exit 1
+. "${GPU_ENV:-benchmarks/gpu_env.sh}" || exit 1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 stage=${1:-A}
 export PYTHONUNBUFFERED=1      # every line reaches the log at once: a run cut off by its limit still reports
