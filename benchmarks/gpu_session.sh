@@ -73,5 +73,5 @@ echo "=== summary, stage $stage ($((SECONDS - START)) s)"
 for f in "$OUT"/*.log; do
   [ -f "$f" ] || continue
   echo "--- $(basename "$f" .log)"
-  grep -E '^(\||copy:|matmul|bench_sim: horizon|mjx |mujoco|urhrc |stateful|split scan /|# )' "$f" | grep -v -- '---|' | awk '!seen[$0]++' | cut -c1-200
+  grep -E '^(\||copy:|matmul|bench_sim: horizon|mjx |mujoco|urhrc |stateful|split scan /|# |  "(total_s|rollout_s|first_replay|replays_s|replay_row|loss_|under_10))' "$f" | grep -v -- '---|' | awk '!seen[$0]++' | cut -c1-200
 done
