@@ -26,6 +26,11 @@ from urhrc.identify import synthetic as syn
 from urhrc.sim.truth import paper_truth
 
 
+def _x(v):
+    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
+    return f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--append", action="store_true")
@@ -87,11 +92,11 @@ def main(argv=None):
         ("  of which " + ", ".join(f"{k} {v:.3f}" for k, v in res.timings.items() if k != "total"), ""),
         (f"inverse dynamics, {len(Q)} samples: vmap(autodiff inverse_dynamics), s", f"{t_ad:.3f}"),
         ("inverse dynamics, same samples: rnea_batch (padded chunks, median), s",
-         f"{np.median(t_rn):.4f} ({t_ad / np.median(t_rn):.0f}x; max rel. difference {id_err:.1e})"),
+         f"{np.median(t_rn):.4f} ({_x(t_ad / np.median(t_rn))}; max rel. difference {id_err:.1e})"),
         ("friction LM (JAX, 6 joints vmapped, iterations to convergence "
          f"{int(lm.evals.min())}-{int(lm.evals.max())}, median), s", f"{np.median(t_lm):.4f}"),
         ("friction Nelder-Mead (scipy), s", f"{t_nm:.4f}"),
-        ("speed-up LM / NM", f"{t_nm / np.median(t_lm):.1f}x"),
+        ("speed-up LM / NM", _x(t_nm / np.median(t_lm))),
         ("cost LM (sum over joints) [A^2]", f"{lm.cost.sum():.6f}"),
         ("cost NM (sum over joints) [A^2]", f"{nm.cost.sum():.6f}"),
         ("LM cost <= NM cost on every joint", str(bool(np.all(lm.cost <= nm.cost * (1 + 1e-9))))),
