@@ -128,10 +128,13 @@ def test_ctrl_c_at_any_moment_exits_130_cleanly(tmp_path):
 
 
 def test_library_use_keeps_keyboard_interrupt():
-    """Imported as a library (not the urhrc command), urhrc leaves SIGINT to Python."""
+    """Imported as a library (not the urhrc command), urhrc leaves SIGINT to Python. The child
+    starts with SIGINT at its default, as from a terminal (a suite started in the background by a
+    non-interactive shell inherits SIGINT ignored, which Python then keeps)."""
     code = ("import signal, urhrc\n"
             "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert r.stdout.strip() == "True", r.stderr[-2000:]
 
 
