@@ -23,8 +23,9 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 #: the environment for a subprocess whose compilation time a test measures (no shared cache)
-NO_CACHE_ENV = {k: v for k, v in os.environ.items()
-                if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
+NO_CACHE_ENV = {**{k: v for k, v in os.environ.items()
+                   if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")},
+                "URHRC_NO_CACHE": "1"}       # nor the urhrc command's own cache (urhrc.cli.compilation_cache_dir)
 
 
 def pytest_unconfigure(config):

@@ -197,16 +197,19 @@ def test_argparse_errors_are_one_line(capsys):
     assert err == ["urhrc x: error: argument --n: invalid int value: 'abc' (see urhrc x --help)"]
 
 
-def test_a_long_command_is_never_silent(tmp_path):
-    """``urhrc export`` (5-20 s of tracing and compiling) as a subprocess: its first progress line
-    comes within 3 s after the imports, and a line follows at least every ~2 s (the heartbeat)
-    while it works; stopped after a few lines (issue 17.4)."""
+@pytest.mark.parametrize("cmd", ["export", "detect"])
+def test_a_long_command_is_never_silent(cmd, files, tmp_path):
+    """``urhrc export`` and ``urhrc detect`` (5-20 s of tracing and compiling) as a subprocess: the
+    first progress line comes within 3 s after the imports, and a line follows at least every ~2 s
+    (the heartbeat) while it works; stopped after a few lines (issue 17.4)."""
     import subprocess
     import sys
     import time
-    code = ("import sys, time; import jax, urhrc.runtime.cli, urhrc.runtime.export; "
+    argv = {"export": ["export", "--out", str(tmp_path / "step.urhrc")],
+            "detect": ["detect", files["rec"], "--robot", "ur10", "--out", str(tmp_path / "det"), "--no-figure"]}[cmd]
+    code = ("import sys, time; import jax, urhrc.runtime.cli, urhrc.runtime.export, urhrc.detect.cli; "
             "print('IMPORTED', file=sys.stderr, flush=True); from urhrc.cli import main; "
-            f"sys.exit(main(['export', '--out', {str(tmp_path / 'step.urhrc')!r}]))")
+            f"sys.exit(main({argv!r}))")
     from conftest import NO_CACHE_ENV           # it times the compilation: no shared cache
     p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
                          cwd=tmp_path, env=NO_CACHE_ENV)
@@ -225,4 +228,4 @@ def test_a_long_command_is_never_silent(tmp_path):
     gaps = np.diff(stamps)
     assert gaps[0] < 3.0, f"first progress line {gaps[0]:.1f} s after the imports: {lines}"
     assert all(g < 4.0 for g in gaps[1:]), f"silent for {max(gaps[1:]):.1f} s: {lines}"
-    assert all(ln.startswith("urhrc export: ") for ln in lines[1:]), lines
+    assert all(ln.startswith(f"urhrc {cmd}: ") for ln in lines[1:]), lines

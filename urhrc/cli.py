@@ -55,11 +55,48 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def compilation_cache_dir(environ=None) -> str | None:
+    """Where the ``urhrc`` command keeps JAX's persistent compilation cache, or None for none.
+
+    ``JAX_COMPILATION_CACHE_DIR`` if set (JAX's own variable, used as is); none if
+    ``URHRC_NO_CACHE`` is set to anything but ``0`` or empty; else ``$XDG_CACHE_HOME/urhrc/jax``
+    (``~/.cache/urhrc/jax``). A command's programs (the step, the plant, a diagnosis' fits) are then
+    compiled once per machine and loaded from disk by the next command (seconds instead of tens of
+    seconds on 2 cores). The cache is JAX's: keyed by program, JAX version and device; delete the
+    folder to empty it.
+    """
+    import os
+    env = os.environ if environ is None else environ
+    if env.get("JAX_COMPILATION_CACHE_DIR"):
+        return env["JAX_COMPILATION_CACHE_DIR"]
+    if env.get("URHRC_NO_CACHE", "0") not in ("", "0"):
+        return None
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "urhrc", "jax")
+
+
+def _use_compilation_cache() -> None:
+    """Point JAX at :func:`compilation_cache_dir` (through its environment variable, read when JAX is
+    first imported, and inherited by ``urhrc run``'s re-execution); nothing if it cannot be made."""
+    import os
+    d = compilation_cache_dir()
+    if d is None or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    try:
+        os.makedirs(d, exist_ok=True)
+    except OSError:
+        return
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = d
+    # JAX caches programs that took >= 1 s to compile by default; a command's many small ones add up
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
+
 def main(argv=None) -> int:
     from_command_line = argv is None
     if from_command_line:
         # Ctrl-C: exit 130 at any moment, never a traceback or a crash (urhrc._interrupt)
         _interrupt.install()
+        _use_compilation_cache()
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())

@@ -33,6 +33,7 @@ def detect_parser():
     p.add_argument("--max-false", type=float, default=None,
                    help="exit 1 if the false-alarm time fraction is above this")
     p.add_argument("--no-figure", action="store_true", help="skip the figure")
+    p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     return p
 
 
@@ -64,7 +65,7 @@ def main_detect(argv=None) -> int:
     from .. import io
     from ..io.events import read_events
     from ..runtime.export import StepFileError
-    from . import core, score
+    from . import core
     if args.events is not None and len(args.events) != len(args.recordings):
         return _fail(f"--events given {len(args.events)} time(s) for {len(args.recordings)} recording(s); "
                      "fix: one events file per recording, in the same order")
@@ -93,9 +94,19 @@ def main_detect(argv=None) -> int:
             FileNotFoundError) as exc:
         return _fail(str(exc).splitlines()[0])
     out_dir = Path(args.out)
+    from .._progress import Reporter
+    with Reporter("urhrc detect", quiet=args.quiet) as rep:       # the inputs are checked: now the work
+        return _detect(args, rep, robot, gains, extra, datasets, events, out_dir)
+
+
+def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
+    from .. import io
+    from . import core, score
     results, all_eps, recs = [], [], []
-    for (path, ds, rate), evs in zip(datasets, events):
-        res = core.run_detection(robot, gains, rate, core.dataset_arrays(ds), extra)
+    for k, ((path, ds, rate), evs) in enumerate(zip(datasets, events)):
+        first = " (the first compiles the step's scan)" if k == 0 else ""
+        with rep.stage(f"detecting on {Path(path).name}: {ds.n_samples} rows at {rate:.4g} Hz{first}"):
+            res = core.run_detection(robot, gains, rate, core.dataset_arrays(ds), extra)
         eps = score.episodes(ds.t, res["contact"], res["link"])
         m = score.score_events(ds.t, res["contact"], res["link"], evs)
         results.append(m)

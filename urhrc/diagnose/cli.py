@@ -34,6 +34,7 @@ def main_diagnose(argv=None) -> int:
     ap.add_argument("--max-effects", type=positive(int), default=3, help="how many effects to look for (> 0)")
     ap.add_argument("--trim", type=positive(float, zero=True), default=0.0,
                     help="seconds dropped at both ends of each recording")
+    ap.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     a = ap.parse_args(argv)
     from .. import io
     from . import add_effect, before_after, diagnose, save_model
@@ -61,27 +62,35 @@ def main_diagnose(argv=None) -> int:
         names = list(a.recording)
     data = parts[0] if len(parts) == 1 else parts
     report_dir = Path(a.report or a.out or "diagnosis")
-    if a.add:
-        new = model
-        for kind, joint, fixed in adds:
-            new = add_effect(new, data, kind, joint=None if joint < 0 else joint, **fixed)
-        out = Path(a.out or "model_v2")
-        f = save_model(new, out, provenance={"diagnose": {"added": a.add, "recordings": a.recording}})
-        ba = before_after(model, new, data)
-        report_dir.mkdir(parents=True, exist_ok=True)
-        before_after_figure(ba, report_dir / "before_after.png")
-        print(f"added {', '.join(e.describe() for e in new.effects[len(model.effects):])}")
-        print(before_after_table(ba))
-        print(f"saved the new model to {f}")
-        model = new
-    rep = diagnose(model, data, max_effects=a.max_effects, names=names)
+    from .._progress import Reporter
+    with Reporter("urhrc diagnose", quiet=a.quiet) as prog:      # the inputs are checked: now the work
+        if a.add:
+            new = model
+            for spec, (kind, joint, fixed) in zip(a.add, adds):
+                with prog.stage(f"adding {spec}: fitting it on {len(parts)} recording(s)"):
+                    new = add_effect(new, data, kind, joint=None if joint < 0 else joint, **fixed)
+            out = Path(a.out or "model_v2")
+            f = save_model(new, out, provenance={"diagnose": {"added": a.add, "recordings": a.recording}})
+            with prog.stage("scoring the model before and after"):
+                ba = before_after(model, new, data)
+                report_dir.mkdir(parents=True, exist_ok=True)
+                before_after_figure(ba, report_dir / "before_after.png")
+            print(f"added {', '.join(e.describe() for e in new.effects[len(model.effects):])}")
+            print(before_after_table(ba))
+            print(f"saved the new model to {f}")
+            model = new
+        how = ("each candidate fitted on all but one recording, scored on the one left out" if len(parts) > 1
+               else "one recording: candidates scored on held-out time blocks")
+        with prog.stage(f"diagnosing {len(parts)} recording(s) ({how}; the first fits compile)"):
+            rep = diagnose(model, data, max_effects=a.max_effects, names=names)
+        if rep.ctx is not None:
+            with prog.stage("writing the report and its figures"):
+                md = write_diagnosis(rep, report_dir)
     if a.json:
         print(rep.to_json())
     else:
         print(rep.text())
-    if rep.ctx is not None:
-        md = write_diagnosis(rep, report_dir)
-        if not a.json:
+        if rep.ctx is not None:
             print(f"report: {md}")
     return 0 if rep.verdict != "bad input" else 1
 
