@@ -68,11 +68,12 @@ def _reexecuted(pid) -> bool:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_ctrl_c_at_any_moment_exits_130_cleanly(tmp_path):
-    """SIGINT at several moments: as ``urhrc run`` re-executes itself, 0 / 1.5 / 4 s after it runs
+    """SIGINT at several moments: as ``urhrc run`` re-executes itself, 0 / 0.7 / 1.5 / 2.5 / 4 s after it runs
     urhrc's code (imports, export, XLA compilation), in the control loop (20 rows logged), and
     in ``urhrc demo`` and ``urhrc export``. Offsets count from the moment urhrc's code runs."""
     cases = {}                 # name -> (Popen, folder, trigger, offset [s] after the trigger)
-    runs = [("exec", 0.0), ("code", 0.0), ("code", 1.5), ("code", 4.0), ("loop", 0.0)]
+    runs = [("exec", 0.0), ("code", 0.0), ("code", 1.5), ("code", 4.0), ("loop", 0.0),
+            ("code", 0.7), ("code", 2.5)]             # start-up again, at other moments of the imports/compile
     for trig, off in runs:
         d = tmp_path / f"run_{trig}_{off:g}"
         d.mkdir()
