@@ -1,0 +1,39 @@
+"""The README's Python snippets run as written, each on its own in a fresh interpreter, and print
+what their comments say (``print(...)  # <what it prints>``; ``...`` in a comment stands for any
+text). The shell chain is tests/test_chain.py."""
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+with open(os.path.join(REPO, "README.md"), encoding="utf-8") as fh:
+    BLOCKS = re.findall(r"```python\n(.*?)```", fh.read(), re.S)
+
+
+def _expected(block):
+    """The comments of the top-level ``print(...)`` lines, in order, as regular expressions."""
+    out = []
+    for line in block.splitlines():
+        m = re.match(r"^print\(.*\)\s+#\s*(.+)$", line)
+        if m:
+            words = [re.escape(w).replace(re.escape("..."), ".*") for w in m.group(1).split()]
+            out.append(r"\s*" + r"\s+".join(words) + r"\s*")
+    return out
+
+
+def test_the_readme_has_snippets():
+    assert len(BLOCKS) >= 2 and all(_expected(b) for b in BLOCKS)
+
+
+@pytest.mark.parametrize("k", range(len(BLOCKS)))
+def test_snippet_runs_as_written_and_prints_what_it_says(k, tmp_path):
+    r = subprocess.run([sys.executable, "-c", BLOCKS[k]], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    printed = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    want = _expected(BLOCKS[k])
+    assert len(printed) == len(want), (printed, want)
+    for got, pattern in zip(printed, want):
+        assert re.fullmatch(pattern, got), (got, pattern)
