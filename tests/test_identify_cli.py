@@ -95,10 +95,11 @@ def test_full_identification_recovers_gains(recordings, truth, tmp_path, capsys)
 def test_paper_procedure_from_static_pairs(recordings, truth, tmp_path, capsys):
     out = tmp_path / "p"
     rc, so, err = _run([recordings["static"], "--payload", recordings["static_load"], "--payload-mass",
-                        str(PAYLOAD), "--payload-com", *STATIC_COM, "--robot", "ur10", "--out", str(out), "--quiet"],
+                        str(PAYLOAD), "--payload-com", *STATIC_COM, "--robot", "ur10", "--out", str(out) + "/", "--quiet"],
                        capsys)
     assert rc == 0, err
     assert "procedure" not in err          # --quiet
+    assert f"written to {out / 'robot.json'} " in so, so          # one slash, though --out ends in one
     prov = urhrc.model.store.load_provenance(out)
     assert prov["method"] == "paper"
     K, K_true = np.asarray(urhrc.load_model(out).drive_gain), np.asarray(truth.robot.drive_gain)

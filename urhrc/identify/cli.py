@@ -587,7 +587,7 @@ def _main(a, prog, argv) -> int:
     write_identify_report(a.out, nominal, rec, items, val_err, prog.warnings, prov)
     prog.close()
     n_w = len(prog.warnings)
-    print(f"identified model ({rec['method']}) written to {a.out}/robot.json (report.md, summary.json)"
+    print(f"identified model ({rec['method']}) written to {Path(a.out) / 'robot.json'} (report.md, summary.json)"
           + (f"; {n_w} WARNING(s), see above and report.md" if n_w else ""))
     return 1 if (a.strict and n_w) else 0
 
