@@ -36,6 +36,7 @@ import time
 import warnings
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from _util import ratio as _x  # noqa: E402
 
 import jax  # noqa: E402
 
@@ -127,10 +128,6 @@ def _say(msg):
     """Progress on stderr (flushed): what is compiled or run next."""
     print(f"bench_detect: {msg}", file=sys.stderr, flush=True)
 
-
-def _x(v):
-    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
-    return f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
 
 
 

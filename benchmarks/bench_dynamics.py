@@ -26,6 +26,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from _util import ratio as _x  # noqa: E402
 
 import jax  # noqa: E402
 
@@ -121,10 +122,6 @@ def _say(msg):
     """Progress on stderr (flushed), so the table on stdout stays one table."""
     print(f"bench_dynamics: {msg}", file=sys.stderr, flush=True)
 
-
-def _x(v):
-    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
-    return "-" if v != v else (f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x")
 
 
 def main(argv=None):

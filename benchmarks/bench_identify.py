@@ -24,11 +24,8 @@ import urhrc
 from urhrc.identify import fit_friction_lm, fit_friction_nm, identify_paper
 from urhrc.identify import synthetic as syn
 from urhrc.sim.truth import paper_truth
+from _util import ratio as _x
 
-
-def _x(v):
-    """A ratio as text: two significant digits under 10 (0.52x, 4.4x), whole above (12x, 2,100x)."""
-    return f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
 
 
 def main(argv=None):

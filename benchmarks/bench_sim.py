@@ -25,6 +25,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from _util import missing as _missing, ratio as _x  # noqa: E402
 import urhrc  # noqa: E402
 from urhrc import sim  # noqa: E402
 
@@ -139,23 +140,13 @@ def main(argv=None):
 def _ratio(wall_c, wall_mjx):
     """Throughput of mjx relative to MuJoCo C open loop on the same batch, e.g. ``mjx = 4.4x C``."""
     r = wall_c / wall_mjx
-    x = lambda v: f"{v:,.0f}x" if v >= 10 else f"{v:.1f}x"  # noqa: E731   4.4x, 2,100x (never "0x")
-    return f"mjx = {x(r)} C open loop" if r >= 1 else f"C open loop = {x(1 / r)} mjx"
+    return f"mjx = {_x(r)} C open loop" if r >= 1 else f"C open loop = {_x(1 / r)} mjx"
 
 
 def _say(msg):
     """Progress on stderr (flushed): what is compiled or run next."""
     print(f"bench_sim: {msg}", file=sys.stderr, flush=True)
 
-
-def _missing(module):
-    """Why ``module`` does not import (one line), or "" if it does."""
-    import importlib
-    try:
-        importlib.import_module(module)
-        return ""
-    except Exception as e:  # noqa: BLE001 - not installed, or installed but broken (a version mismatch)
-        return f"{type(e).__name__}: {e}".splitlines()[0]
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import time
 import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from _util import missing as _missing  # noqa: E402
 try:
     from urhrc import sim
     from urhrc.tune import objective as ob
@@ -29,15 +30,6 @@ except ImportError as e:                 # optax (the optimiser) missing: one li
     print(f"bench_tune: {e.name or e} does not import ({e}); fix: pip install {e.name or 'it'}", file=sys.stderr)
     sys.exit(2)
 
-
-def _missing(module):
-    """Why ``module`` does not import (one line), or "" if it does."""
-    import importlib
-    try:
-        importlib.import_module(module)
-        return ""
-    except Exception as e:  # noqa: BLE001 - not installed, or installed but broken (a version mismatch)
-        return f"{type(e).__name__}: {e}".splitlines()[0]
 
 
 def main(argv=None):
