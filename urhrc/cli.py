@@ -79,8 +79,10 @@ def _use_compilation_cache() -> None:
     """Point JAX at :func:`compilation_cache_dir` (through its environment variable, read when JAX is
     first imported, and inherited by ``urhrc run``'s re-execution); nothing if it cannot be made."""
     import os
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):         # JAX reads it itself
+        return
     d = compilation_cache_dir()
-    if d is None or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    if d is None:
         return
     try:
         os.makedirs(d, exist_ok=True)
