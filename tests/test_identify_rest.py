@@ -128,3 +128,32 @@ def test_only_stops_after_a_recorded_motion_judge_the_choice(nominal):
     fr = rf.robot.friction
     at_rest = eq23(*(np.asarray(getattr(fr, k)) for k in ("a", "b", "S", "alpha", "nu")), 0.0, xp=np)
     np.testing.assert_allclose(at_rest, 0.0, atol=0.1)
+
+
+def test_moved_before_restarts_with_each_run_of_a_concatenation():
+    from urhrc.identify.workflow import moved_before
+    moving = np.array([[0, 1], [1, 0], [0, 0], [0, 0], [1, 0], [0, 0]], bool)
+    got = moved_before(moving, segments=[0, 3])
+    np.testing.assert_array_equal(got, [[0, 1], [1, 1], [1, 1], [0, 0], [1, 0], [1, 0]])
+
+
+def test_rest_after_motion_is_scored_apart_from_the_rest_held_before_it(nominal):
+    """Planted truth: the model's own current plus a held offset of 0.4 A at rest before the
+    motion and 0.1 A at rest after it: ``rest`` is their RMS (0.292 A), ``rest_after_motion`` 0.1 A."""
+    from urhrc import io
+    from urhrc.identify.full import EXCITATION_FILTER
+    from urhrc.identify.workflow import regime_errors
+    t = np.arange(1200) / 100.0
+    w = 2 * np.pi / 6.0
+    on = (t >= 3) & (t <= 9)
+    amp = 0.3 + 0.05 * np.arange(6)
+    qd = np.where(on[:, None], amp * np.sin(w * (t[:, None] - 3)), 0.0)
+    qdd = np.where(on[:, None], amp * w * np.cos(w * (t[:, None] - 3)), 0.0)
+    q = 0.2 + np.r_[np.zeros((1, 6)), np.cumsum(0.5 * (qd[1:] + qd[:-1]), 0) / 100.0]
+    i = predict(nominal, Prepared(t, q, qd, qdd, 0 * q, 0 * q), memory=False)
+    i = i + np.where(t[:, None] < 3, 0.4, np.where(t[:, None] > 9, 0.1, 0.0))
+    ds = io.Dataset(t=t, q=q, qd=qd, current=i, robot="ur10e")
+    err = regime_errors(ds, {"m": nominal}, EXCITATION_FILTER)
+    assert min(err["n"]["rest_after_motion"]) > 250 and min(err["n"]["rest"]) > 550
+    np.testing.assert_allclose(err["m"]["rest_after_motion"], 0.1, atol=0.01)
+    np.testing.assert_allclose(err["m"]["rest"], np.sqrt((0.4 ** 2 + 0.1 ** 2) / 2), atol=0.02)

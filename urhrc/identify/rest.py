@@ -177,7 +177,7 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
     Returns:
       :class:`RestFit` (its ``robot`` carries no ``memory_friction``: that stage runs next).
     """
-    from .workflow import MEMORY, MOVING, fit_memory_friction, predict
+    from .workflow import MEMORY, MOVING, fit_memory_friction, moved_before, predict
     base = robot.replace(effects=tuple(x for x in robot.effects if x.kind != MEMORY))
     e = rest_residuals(base, prepared)
     qd = [np.asarray(p.qd) for p in prepared]
@@ -190,7 +190,7 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
             tr = [i for i in range(n) if i != k]
             cands = [_candidates(fr, [e[i] for i in tr], [qd[i] for i in tr], j) for j in range(6)]
             p = prepared[k]
-            moved = np.cumsum(np.abs(p.qd) > MOVING, axis=0) > 0          # the joint's history is in the run
+            moved = moved_before(np.abs(p.qd) > MOVING)         # the joint's history is in the run
             slow, fast = (np.abs(p.qd) <= MOVING) & moved, np.abs(p.qd) > MOVING
             for c in range(nc):
                 rb = _with_friction(base, [cands[j][c] for j in range(6)])

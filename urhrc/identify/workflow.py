@@ -30,7 +30,7 @@ from .errors import IdentificationError
 from .filtering import prepare
 
 __all__ = ["MOVING", "REST", "classify", "pose_set", "choose_method", "fit_memory_friction", "predict",
-           "regime_errors", "MemoryFit", "effect_plan", "effect_currents", "fit_effects", "EffectsFit", "MEMORY"]
+           "regime_errors", "moved_before", "MemoryFit", "effect_plan", "effect_currents", "fit_effects", "EffectsFit", "MEMORY"]
 
 #: a joint is moving above this speed [rad/s] (the issue's threshold)
 MOVING = 0.05
@@ -153,6 +153,17 @@ def regimes(qd):
     return {"moving": a > MOVING, "slow": (a >= REST) & (a <= MOVING), "rest": a < REST}
 
 
+def moved_before(moving, segments=None):
+    """(N, 6) bool: the joint has moved (``moving``, (N, 6) bool) at or before each sample, counted
+    afresh from each start row in ``segments`` (the runs of a concatenation)."""
+    moving = np.asarray(moving, bool)
+    out = np.zeros_like(moving)
+    b = sorted({0, *(int(s) for s in (segments or []))}) + [len(moving)]
+    for a, e in zip(b[:-1], b[1:]):
+        out[a:e] = np.cumsum(moving[a:e], axis=0) > 0
+    return out
+
+
 def _prepare_eval(ds, spec):
     """:func:`prepare` without trimming; a pose set (rows ~1 s apart, or few rows) unfiltered, at rest."""
     from .filtering import Prepared
@@ -171,11 +182,17 @@ def regime_errors(ds, models: dict, spec):
     the controller's velocities ``ds.qd`` of the joint itself. ``noise`` is the RMS of what the
     filter cannot remove: the current's own noise at rest, from sample-to-sample differences.
 
+    ``rest_after_motion`` is the part of ``rest`` after the joint's first motion in the recording
+    (in each run of a concatenation): before it, a joint holds what a motion nobody recorded left
+    it with, which no model of the recording can know; after it, friction with memory is judged.
+
     Returns:
-      ``{"n": {regime: (6,) sample counts}, "noise": (6,), model: {regime: (6,) or NaN}}``.
+      ``{"n": {regime: (6,) sample counts}, "noise": (6,), model: {regime: (6,) or NaN}}``, regimes
+      ``moving``, ``slow``, ``rest``, ``rest_after_motion``.
     """
     p = _prepare_eval(ds, spec)
     m = regimes(np.zeros_like(ds.qd) if _is_pose_set(ds) else np.asarray(ds.qd))
+    m["rest_after_motion"] = m["rest"] & moved_before(m["moving"], ds.meta.get("segments"))
     out = {"n": {k: v.sum(0).tolist() for k, v in m.items()}}
     # noise: from consecutive samples both at rest, |i_k - i_(k-1)| / sqrt(2) (white noise)
     d = np.diff(p.current_raw, axis=0) / np.sqrt(2)
@@ -256,7 +273,7 @@ def fit_memory_friction(robot, prepared, min_gain: float = 0.1, deltas=None, alp
     base = robot.replace(effects=tuple(e for e in robot.effects if e.kind != MEMORY))
     for p in prepared:
         e = p.current - predict(base, p)
-        moved = np.cumsum(np.abs(p.qd) > MOVING, axis=0) > 0
+        moved = moved_before(np.abs(p.qd) > MOVING)
         sr = (np.abs(p.qd) <= MOVING) & moved
         c = np.asarray(_memory_columns(jnp.asarray(p.q), jnp.asarray(_rest_start(p.qd)), jnp.asarray(D),
                                        jnp.asarray(A)))

@@ -185,18 +185,20 @@ _MODELS = ("nominal", "eq23", "eq23+effects", "eq23+memory")
 
 def regime_table(err: dict) -> list:
     """Markdown rows of :func:`urhrc.identify.workflow.regime_errors`: RMS current error [A] per
-    joint, per model and regime (moving |qd| > 0.05 rad/s, slow, at rest |qd| < 0.002 rad/s),
-    with the sample counts and the current's noise at rest."""
+    joint, per model and regime (moving |qd| > 0.05 rad/s, slow, at rest |qd| < 0.002 rad/s, and
+    at rest after the joint's first motion in the recording), with the sample counts and the
+    current's noise at rest."""
     J = " | ".join(f"J{j + 1}" for j in range(6))
     out = [f"| regime | model | {J} |", "|---|---|" + "---:|" * 6]
     f = lambda v: "-" if v is None or not np.isfinite(v) else f"{v:.3f}"      # noqa: E731
-    for reg in ("moving", "slow", "rest"):
-        if not any(err["n"][reg]):
+    for reg in ("moving", "slow", "rest", "rest_after_motion"):
+        if not any(err["n"].get(reg, ())):
             continue
+        label = "rest, after a recorded motion" if reg == "rest_after_motion" else reg
         for m in _MODELS:
             if m in err:
-                out.append(f"| {reg} | {_MODEL_LABEL[m]} | " + " | ".join(f(v) for v in err[m][reg]) + " |")
-        out.append(f"| {reg} | (samples) | " + " | ".join(str(int(v)) for v in err["n"][reg]) + " |")
+                out.append(f"| {label} | {_MODEL_LABEL[m]} | " + " | ".join(f(v) for v in err[m][reg]) + " |")
+        out.append(f"| {label} | (samples) | " + " | ".join(str(int(v)) for v in err["n"][reg]) + " |")
     out.append("| rest | (current noise) | " + " | ".join(f(v) for v in err["noise"]) + " |")
     return out
 
