@@ -3,7 +3,8 @@
 25,000 samples; times after compilation (best of ``--repeats``), on JAX's default device, float64 unless
 ``--f32``. Rows:
 
-* one joint, ``jax.lax.scan`` of the kind's own ``update`` (what every consumer runs);
+* one joint, ``jax.lax.scan`` of the kind's own ``update`` (what every consumer runs), and the
+  same update in a plain numpy loop (the same-run reference, with the largest difference);
 * six joints (one effect each) through ``urhrc.model.effects.torque`` in one scan;
 * the whole recording through ``urhrc.model.effects.recording_currents`` (six memory effects,
   with the measurement stage), as identification and diagnosis evaluate a model;
@@ -32,6 +33,20 @@ def _best(f, *a, repeats=5):
         jax.block_until_ready(f(*a))
         ts.append(time.perf_counter() - t0)
     return min(ts)
+
+
+def _numpy_dahl(p, q, qd, K):
+    """The ``memory_friction`` torque (N,) [N m] of one joint by a plain Python/numpy loop: the
+    exact travel-domain Dahl update of ``urhrc.model.memory`` written out, a reference in time
+    and in value."""
+    m = np.tanh(0.5 * p["alpha"] * qd)
+    w, out = m[0], np.empty_like(q)
+    for k in range(len(q)):
+        dq = q[k] - q[k - 1] if k else 0.0
+        s = np.sign(dq)
+        w = s + (w - s) * np.exp(-abs(dq) / p["delta"])
+        out[k] = K * p["fh"] * (w - m[k])
+    return out
 
 
 def main(argv=None):
@@ -79,6 +94,14 @@ def main(argv=None):
             s0 = tp.init(pj, jax.tree_util.tree_map(lambda v: v[0], x1))
             return jax.lax.scan(lambda s, x: tp.update(pj, s, x, dt), s0, x1)[1]
         rows.append((f"{kind}, 1 joint, lax.scan of update", _best(one, pj, x1, repeats=a.repeats)))
+        if kind == "memory_friction":          # the same-run reference: the same update in a numpy loop
+            ref = _numpy_dahl(p, np.asarray(x1.q), np.asarray(x1.qd), float(K[1]))
+            got = np.asarray(one(pj, x1))
+            err = float(np.max(np.abs(got - ref)))
+            t0 = time.perf_counter()
+            _numpy_dahl(p, np.asarray(x1.q), np.asarray(x1.qd), float(K[1]))
+            rows.append((f"{kind}, 1 joint, numpy loop of the same update "
+                         f"(reference; largest difference {err:.1e} N m)", time.perf_counter() - t0))
         robk = rob.with_effects(*[make(kind, j, **p) for j in range(6)])
 
         @jax.jit
