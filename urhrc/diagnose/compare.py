@@ -42,6 +42,11 @@ def _jitted():
 
 def _padded(fn, robot, *xs):
     from ..model.batching import padded_map        # fixed chunk shapes: one compilation per function
+    # only the rigid-body effects reach the kernels: the torque and measurement ones would make a
+    # new pytree (a new trace and compilation) per effect set without changing the result
+    rigid = tuple(e for e in robot.effects if e.type.rigid is not None)
+    if len(rigid) != len(robot.effects):
+        robot = robot.replace(effects=rigid)
     return padded_map(lambda *a: fn(robot, *(jnp.asarray(x) for x in a)), *(np.asarray(x) for x in xs))
 
 
