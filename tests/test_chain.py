@@ -7,7 +7,13 @@ Planted truth: friction with memory on joint 2 (Dahl, fh = 0.6 A, delta = 2 mrad
 joint holds a torque that depends on the direction of its last motion, which neither the rigid
 body nor eq. (23) can represent. Checked: the added effect is in the model folder and in the
 exported step (its header and hash), and it lowers the residual RMS at rest on a recording not
-used for fitting (a second joint-2 run), against the same chain without ``--add``.
+used for fitting (a joint-2 run), against the same chain without ``--add``.
+
+Smaller than the README's chain to keep the suite's time: ``diagnose --add`` fits the effect on
+the excitation run alone (its joint 2 reverses often enough to fix fh, 0.56 A), so one joint-2
+run, never fitted on, is the held-out recording (the README records two and fits on one); tune
+runs one 0.5 s scenario for one iteration (only its file is checked, through export). Most of the
+time is tracing and compiling, once per command (about 80 s on 2 loaded cores, was 120 s).
 """
 import json
 import zipfile
@@ -32,13 +38,12 @@ def chain(tmp_path_factory):
     _run("simulate", "excitation", "--duration", 12, "--effect", EFFECT, "--out", d / "exc.csv", "--quiet")
     _run("simulate", "excitation", "--duration", 12, "--effect", EFFECT, "--payload", 4, "--seed", 1,
          "--out", d / "exc_load.csv", "--quiet")
-    _run("simulate", "friction", "--joint", 2, "--effect", EFFECT, "--seed", 2, "--out", d / "joint2.csv", "--quiet")
     _run("simulate", "friction", "--joint", 2, "--effect", EFFECT, "--seed", 3, "--out", d / "held.csv", "--quiet")
     _run("identify", d / "exc.csv", "--payload", d / "exc_load.csv", "--payload-mass", 4, "--payload-com", 0, 0, 0.05,
          "--robot", "ur10", "--memory-friction", "off", "--iters", 40, "--out", d / "m1", "--quiet")
-    _run("diagnose", d / "exc.csv", d / "joint2.csv", "--robot", d / "m1", "--add", "memory_friction:joint=2",
-         "--out", d / "m2")
-    _run("tune", "--robot", d / "m2", "--plant-effect", EFFECT, "--scenarios", 2, "--duration", 1, "--iters", 1,
+    # fitted on the excitation run only: held.csv (joint 2 alone, rests between moves) is not seen by any fit
+    _run("diagnose", d / "exc.csv", "--robot", d / "m1", "--add", "memory_friction:joint=2", "--out", d / "m2")
+    _run("tune", "--robot", d / "m2", "--plant-effect", EFFECT, "--scenarios", 1, "--duration", 0.5, "--iters", 1,
          "--rate", 125, "--out", d / "gains.json", "--no-progress", "--quiet")
     for m in ("m1", "m2"):
         _run("export", "--robot", d / m, "--gains", d / "gains.json", "--rate", 125, "--out", d / f"{m}.urhrc",
