@@ -12,8 +12,10 @@ refitted but not recovered on these short runs: see the first test.) The residua
 a synthetic recording whose rigid body and eq. (23) are exact, recovers it and holds a spring on a
 joint that never moves (a constant that eq. (23)'s offset reproduces).
 
-Runtime: the module fixture simulates four short runs and identifies twice (about 2 min on 2
-loaded cores); the residual-stage test takes ~15 s.
+Runtime: the module fixture simulates four short runs and identifies twice (about 33 s for the
+file on 2 cores at load 1.5, most of it tracing and compiling; the residual-stage test ~2.5 s).
+Shorter fit data does not hold: without the joint-3 run the held-out joint-3 error rises (1.6x
+the reference), with one speed (0.4 rad/s) spring k falls to 0.89 of the planted.
 """
 import json
 
