@@ -7,7 +7,8 @@ Planted truth: friction with memory on joint 2 (Dahl, fh = 0.6 A, delta = 2 mrad
 joint holds a torque that depends on the direction of its last motion, which neither the rigid
 body nor eq. (23) can represent. Checked: the added effect is in the model folder and in the
 exported step (its header and hash), and it lowers the residual RMS at rest on a recording not
-used for fitting (a joint-2 run), against the same chain without ``--add``.
+used for fitting (a joint-2 run), against the same chain without ``--add``, from above the
+detection threshold that goes with the paper's gains on joint 2 to below it on every joint.
 
 Smaller than the README's chain to keep the suite's time: ``diagnose --add`` fits the effect on
 the excitation run alone (its joint 2 reverses often enough to fix fh, 0.56 A), so one joint-2
@@ -23,6 +24,7 @@ import pytest
 
 from urhrc import io
 from urhrc.cli import main
+from urhrc.tune import gains as gm
 
 EFFECT = "memory_friction:joint=2,fh=0.6,delta=0.002"
 
@@ -72,12 +74,21 @@ def test_added_effect_lowers_the_residual_at_rest(chain):
     held = io.load(chain / "held.csv")
     rest = (np.abs(held.qd[:, 1]) < 0.002) & (held.t > held.t[0] + 1.0)      # joint 2 at rest, after the start
     assert rest.sum() > 100
-    rms = {}
+    rms, peak = {}, {}
     for k in ("1", "2"):
         log = io.load(chain / f"replay{k}" / "session.csv")
         assert log.n_samples == held.n_samples                               # every row replayed
         r = np.asarray(log.labels["r"])
         rms[k] = np.sqrt(np.mean(r[rest] ** 2, 0))
+        peak[k] = np.abs(r[rest]).max(0)
+    # the per-joint detection thresholds that go with the paper's gains (th_on 6, 6, 4, 1.5, 1.5, 1
+    # N m, urhrc.tune.gains.paper_gains; the paper itself gives only r_th = 10 N m on ||r||, which
+    # neither residual reaches at rest here, 8.8 and 8.7 N m): without the effect joint 2's residual
+    # at rest crosses its threshold (6.6 N m on 15 of 183 samples: an alarm with nobody touching
+    # the robot); with it every joint's residual at rest stays below (joint 2: 5.8 N m at most)
+    th = np.asarray(gm.paper_gains()["th_on"])
+    assert peak["1"][1] > th[1], peak
+    assert np.all(peak["2"] < th), (peak, th)
     # joint 2 carries the memory: the model with it leaves much less at rest; the others are unchanged
     assert rms["2"][1] < 0.6 * rms["1"][1], rms
     np.testing.assert_allclose(rms["2"][[0, 2, 3, 4, 5]], rms["1"][[0, 2, 3, 4, 5]], rtol=0.05, atol=0.02)
