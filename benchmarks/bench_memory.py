@@ -95,7 +95,7 @@ def main(argv=None):
             return jax.lax.scan(lambda s, x: tp.update(pj, s, x, dt), s0, x1)[1]
         rows.append((f"{kind}, 1 joint, lax.scan of update", _best(one, pj, x1, repeats=a.repeats)))
         if kind == "memory_friction":          # the same-run reference: the same update in a numpy loop
-            ref = _numpy_dahl(p, np.asarray(x1.q), np.asarray(x1.qd), float(K[1]))
+            ref = _numpy_dahl(p, np.asarray(x1.q), np.asarray(x1.qd), float(K[1]))   # value and warm-up
             got = np.asarray(one(pj, x1))
             err = float(np.max(np.abs(got - ref)))
             t0 = time.perf_counter()

@@ -45,7 +45,8 @@ def _payload_run(name):
     return "load" in n.replace("unload", "")
 
 
-files = [f for f in sorted((root / "identification").glob("*.csv")) if not _payload_run(f.name) and "14harm" not in f.name]
+files = [f for f in sorted((root / "identification").glob("*.csv"))
+         if not _payload_run(f.name) and "14harm" not in f.name]
 files.append(root / "jointwise/ur-20_01_22-joint_3.csv")
 REGIMES = ("moving", "slow", "rest", "rest after a recorded motion", "rest before any")
 acc = {(k, r): np.zeros(2 * 6) for k in models for r in REGIMES}

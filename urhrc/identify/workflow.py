@@ -30,7 +30,8 @@ from .errors import IdentificationError
 from .filtering import prepare
 
 __all__ = ["MOVING", "REST", "classify", "pose_set", "choose_method", "fit_memory_friction", "predict",
-           "regime_errors", "moved_before", "MemoryFit", "effect_plan", "effect_currents", "fit_effects", "EffectsFit", "MEMORY"]
+           "regime_errors", "moved_before", "MemoryFit", "effect_plan", "effect_currents", "fit_effects",
+           "EffectsFit", "MEMORY"]
 
 #: a joint is moving above this speed [rad/s] (the issue's threshold)
 MOVING = 0.05
