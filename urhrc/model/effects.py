@@ -327,22 +327,138 @@ def has_state(robot) -> bool:
     return any(e.type.stateful for e in getattr(robot, "effects", ()))
 
 
+def _groups(robot):
+    """The robot's stateful effects grouped by kind (static): ``[(kind, (k, ...)), ...]`` with
+    ``k`` the effects' indices in ``robot.effects``, kinds in order of first appearance."""
+    out: dict = {}
+    for k, e in enumerate(getattr(robot, "effects", ())):
+        if e.type.stateful:
+            out.setdefault(e.kind, []).append(k)
+    return [(kind, tuple(ks)) for kind, ks in out.items()]
+
+
+@jax.tree_util.register_pytree_node_class
+class EffectStates:
+    """State of a robot's stateful effects, one state per kind: the states of all effects of a
+    kind stacked along a leading axis (one ``(m,)`` array per leaf for ``m`` effects of the kind),
+    so that a scan carries and updates them as vectors.
+
+    Why stacked: on a CPU, XLA runs a ``while`` body of more than 8 operations over buffers of
+    more than 512 bytes (a scan's inputs and outputs) as a concurrent task graph, set up again
+    each iteration (about 1 us); one scalar state per effect made 3 or more stateful effects
+    cross that line (see ``benchmarks/RESULTS.md``, bench_memory).
+
+    Reads as the tuple it replaces, one entry per effect of ``robot.effects``:
+    ``states[k]`` is effect ``k``'s own state (a pytree of scalars; ``()`` for a stateless
+    effect), ``len(states)`` the number of effects.
+
+    Attributes:
+      groups: tuple, one stacked state per kind (the pytree children).
+      where: static; per effect ``(group, position)`` or None (stateless).
+    """
+
+    def __init__(self, groups, where):
+        self.groups = tuple(groups)
+        self.where = tuple(where)
+
+    def tree_flatten(self):
+        return self.groups, self.where
+
+    @classmethod
+    def tree_unflatten(cls, where, groups):
+        return cls(groups, where)
+
+    def __len__(self):
+        return len(self.where)
+
+    def __getitem__(self, k):
+        if self.where[k] is None:
+            return ()
+        g, i = self.where[k]
+        return jax.tree_util.tree_map(lambda a: a[i], self.groups[g])
+
+    def __iter__(self):
+        return (self[k] for k in range(len(self)))
+
+    def __repr__(self):
+        return f"EffectStates({list(self)!r})"
+
+
+def _where(robot, groups):
+    where = [None] * len(getattr(robot, "effects", ()))
+    for g, (_, ks) in enumerate(groups):
+        for i, k in enumerate(ks):
+            where[k] = (g, i)
+    return tuple(where)
+
+
+def _joints_input(x: EffectInput, joints):
+    """``x`` at the joints ``joints`` (static tuple), stacked: (m,) arrays (``t`` and ``robot`` not)."""
+    j = np.asarray(joints)
+    if np.array_equal(j, np.arange(j[0], j[0] + len(j))):
+        take = lambda a: a[j[0]:j[0] + len(j)]                             # noqa: E731  (a slice)
+    else:
+        take = lambda a: a[j]                                              # noqa: E731
+    return EffectInput(q=take(x.q), qd=take(x.qd), qdd=take(x.qdd), t=x.t, tau=take(x.tau),
+                       drive_gain=take(x.drive_gain), robot=None,
+                       tau_dd=None if x.tau_dd is None else take(x.tau_dd))
+
+
+def _spread(v, joints, n):
+    """(n,) vector with ``v[i]`` added at ``joints[i]`` (static) and 0 elsewhere: a pad or static
+    slices (XLA fuses them with their producer; a scatter it runs as operations of its own)."""
+    j = np.asarray(joints)
+    if np.array_equal(j, np.arange(j[0], j[0] + len(j))):
+        return jnp.pad(v, (int(j[0]), n - int(j[0]) - len(j)))
+    zero = jnp.zeros((), v.dtype)
+    return jnp.stack([sum((v[i] for i in np.flatnonzero(j == jj)), zero) if jj in j else zero
+                      for jj in range(n)])
+
+
+_XJ_AXES = EffectInput(q=0, qd=0, qdd=0, t=None, tau=0, drive_gain=0, robot=None, tau_dd=0)
+
+
+def _stacked(robot, ks):
+    """The parameters of effects ``ks`` stacked: dict name -> (m,) array."""
+    es = [robot.effects[k] for k in ks]
+    return {name: jnp.stack([jnp.asarray(e.params[name]) for e in es]) for name in es[0].params}
+
+
 def init_state(robot, x: EffectInput):
-    """Initial state of the robot's effects: a tuple, one entry per effect (``()`` if stateless)."""
+    """Initial state of the robot's effects: an :class:`EffectStates` (one stacked state per
+    stateful kind; indexable per effect like a tuple), or ``()`` per effect if none is stateful."""
+    groups = _groups(robot)
+    if not groups:
+        return tuple(() for _ in getattr(robot, "effects", ()))
     out = []
-    for e in getattr(robot, "effects", ()):
-        t = e.type
-        out.append(t.init(e.params, _joint_input(x, e.joint)) if t.stateful else ())
-    return tuple(out)
+    for kind, ks in groups:
+        t = REGISTRY[kind]
+        xj = _joints_input(x, [robot.effects[k].joint for k in ks])
+        out.append(jax.vmap(lambda p, xj: t.init(p, xj._replace(robot=x.robot)),
+                            in_axes=(0, _XJ_AXES))(_stacked(robot, ks), xj))
+    return EffectStates(out, _where(robot, groups))
+
+
+def _as_states(robot, groups, state):
+    """``state`` as :class:`EffectStates` (a tuple of per-effect states is stacked; True if it was)."""
+    if isinstance(state, EffectStates):
+        return state, False
+    per = list(state)
+    stack = lambda *a: jnp.stack(a)                                        # noqa: E731
+    return EffectStates([jax.tree_util.tree_map(stack, *[per[k] for k in ks]) for _, ks in groups],
+                        _where(robot, groups)), True
 
 
 def torque(robot, x: EffectInput, state=None, dt=None):
     """Joint torque (n,) [N m] of the robot's torque-stage effects (rigid kinds excluded: they are
     in M, C, g), and their next state.
 
+    Stateful effects of one kind are updated together, as one vector (:class:`EffectStates`).
+
     Args:
       robot: the model; x: one sample (``x.robot`` is filled in for coupled kinds).
-      state: from :func:`init_state` (needed if :func:`has_state`), the state before the sample.
+      state: from :func:`init_state` (needed if :func:`has_state`), the state before the sample
+        (a tuple of per-effect states is accepted too, and then returned as one).
       dt: () time since the previous sample [s] (stateful effects).
 
     Returns:
@@ -351,19 +467,32 @@ def torque(robot, x: EffectInput, state=None, dt=None):
     if x.robot is None:
         x = x._replace(robot=robot.replace(effects=()))
     out = jnp.zeros_like(x.qd)
-    state = list(state) if state is not None else [()] * len(getattr(robot, "effects", ()))
-    for k, e in _acting(robot, "torque"):
+    groups = [(kind, ks) for kind, ks in _groups(robot) if REGISTRY[kind].stage == "torque"]
+    if groups:
+        if state is None or dt is None:
+            raise EffectNotSupported(f"effect {groups[0][0]!r} carries state: pass state= and dt=")
+        st, legacy = _as_states(robot, _groups(robot), state)
+        new = list(st.groups)
+        for kind, ks in groups:
+            t, g = REGISTRY[kind], st.where[ks[0]][0]
+            joints = [robot.effects[k].joint for k in ks]
+            new[g], v = jax.vmap(lambda p, s, xj: t.update(p, s, xj._replace(robot=x.robot), dt),
+                                 in_axes=(0, 0, _XJ_AXES))(_stacked(robot, ks), st.groups[g],
+                                                          _joints_input(x, joints))
+            out = out + _spread(v, joints, out.shape[0])
+        st = EffectStates(new, st.where)
+        state = tuple(st) if legacy else st
+    elif state is None:
+        state = tuple(() for _ in getattr(robot, "effects", ()))
+    for _, e in _acting(robot, "torque"):
         t = e.type
         if t.stateful:
-            if dt is None:
-                raise EffectNotSupported(f"effect {e.kind!r} carries state: pass state= and dt=")
-            state[k], v = t.update(e.params, state[k], _joint_input(x, e.joint), dt)
-            out = out.at[e.joint].add(v)
-        elif t.coupled:
+            continue
+        if t.coupled:
             out = out + t.fn(e.params, x)
         else:
             out = out.at[e.joint].add(t.fn(e.params, _joint_input(x, e.joint)))
-    return out, tuple(state)
+    return out, state
 
 
 def measured_current(robot, x: EffectInput, current):
