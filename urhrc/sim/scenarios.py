@@ -251,19 +251,189 @@ def _perp_basis(axis):
     return a, u, jnp.cross(a, u)
 
 
-def _sample_one(key, index, *, duration, table, n_contacts, p_motion, p_contact, p_profile, p_polish,
+# ---------------------------------------------------------------- random bits (numpy threefry)
+# ``scenarios`` draws its numbers exactly as ``jax.random`` does (threefry2x32 keys, partitionable
+# counters), but computes the threefry words with numpy, outside XLA: XLA's CPU backend compiled
+# each of a row's ~40 threefry calls into its own loop of kernels, ~3 s of compile time on
+# 2 cores for ~2 ms of run time. The words are integers, hence exact; everything after them
+# (combining the words, jax.random's float transforms, the scenario arithmetic) stays in the
+# jitted program op for op, so a seed still gives the same scenarios bit for bit
+# (tests/test_scenarios_rng.py; XLA:CPU contracts a multiply and an add of one kernel into an
+# FMA or not depending on the kernel's exact form, so even a rewrite of the same arithmetic can
+# move a result by an ulp). Keys of another PRNG, the non-partitionable threefry, or traced keys
+# take the jax.random path (:func:`_row_bits_jax`), same words, same program.
+_ROT = ((13, 15, 26, 6), (17, 29, 16, 24))
+#: per stream ``ks[i]`` of a row (i = 0..30; 6 is the randint, 31 the noise key): the shape of
+#: its draw ("C": contact slots) and its dtype ("f": JAX's default float, "d": the scenario's)
+_STREAMS = ((0, (), "f"), (1, (6,), "d"), (2, (6, 3), "d"), (3, (6, 3), "d"), (4, (6, 3), "d"),
+            (5, ("C",), "f"), (7, ("C",), "f"), (8, ("C",), "d"), (9, ("C",), "d"), (10, ("C", 3), "d"),
+            (11, ("C",), "d"), (12, ("C",), "f"), (13, ("C",), "d"), (14, ("C",), "d"), (15, ("C",), "d"),
+            (16, ("C",), "d"), (17, ("C",), "d"), (18, ("C",), "d"), (19, ("C",), "d"), (20, ("C",), "d"),
+            (21, (), "f"), (22, (), "d"), (23, (), "d"), (24, (3,), "d"), (25, (3,), "d"), (26, (), "d"),
+            (27, (2,), "d"), (28, (2,), "d"), (29, (2,), "d"), (30, (3,), "d"))
+
+
+def _stream_shapes(C: int):
+    """[(stream i, draw shape)] of a row with C contact slots."""
+    return [(i, tuple(C if d == "C" else d for d in shp)) for i, shp, _ in _STREAMS]
+
+
+def _threefry2x32(k1, k2, x1, x2):
+    """Threefry-2x32 (20 rounds) of counters ``(x1, x2)`` under key ``(k1, k2)``: uint32 numpy
+    arrays that broadcast; the hash of ``jax.random``'s ``threefry2x32_p``."""
+    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
+    x0, x1 = np.broadcast_arrays(x1 + ks[0], x2 + ks[1])
+    x0, x1 = x0.copy(), x1.copy()
+    for i in range(5):
+        for r in _ROT[i % 2]:
+            x0 += x1
+            x1 = x0 ^ ((x1 << np.uint32(r)) | (x1 >> np.uint32(32 - r)))
+        x0 += ks[(i + 1) % 3]
+        x1 += ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x0, x1
+
+
+def _np_split(kd, num: int):
+    """``jax.random.split`` of raw key data ``kd`` (..., 2) uint32 into ``num``: (..., num, 2)."""
+    lo = np.arange(num, dtype=np.uint32)
+    return np.stack(_threefry2x32(kd[..., 0, None], kd[..., 1, None], np.zeros_like(lo), lo), -1)
+
+
+def _np_words(kd, size: int):
+    """The two threefry words (..., size) uint32 behind ``jax.random.bits(key, shape)`` of every
+    key ``kd`` (..., 2), ``size = prod(shape)`` (row-major counters 0..size-1)."""
+    c = np.arange(size, dtype=np.uint64)
+    return _threefry2x32(kd[..., 0, None], kd[..., 1, None], (c >> np.uint64(32)).astype(np.uint32),
+                         c.astype(np.uint32))
+
+
+def _combine_bits(b1, b2, width: int):
+    """``width``-bit random bits from the two threefry words (jax's partitionable threefry)."""
+    if width == 64:
+        u = jnp.dtype("uint64")
+        return jax.lax.shift_left(jax.lax.convert_element_type(b1, u), jnp.asarray(32, u)) \
+            | jax.lax.convert_element_type(b2, u)
+    if width == 32:
+        return b1 ^ b2
+    return jax.lax.convert_element_type(b1 ^ b2, jnp.dtype(f"uint{width}"))
+
+
+def _float_bits(dtype):
+    """(bits drawn, unsigned container width) of ``jax.random.uniform`` for a float ``dtype``."""
+    fi = jnp.finfo(dtype)
+    return (8 if fi.nmant < 8 else fi.bits), fi.bits
+
+
+@functools.partial(jax.jit, static_argnames=("dtype",))
+def _uniform_bits(bits, dtype, minval, maxval):
+    """``jax.random.uniform(key, shape, dtype, minval, maxval)`` from the key's two threefry words
+    ``bits`` (each ``shape`` uint32); jax.random's own transform, op for op (and, like it, a jit)."""
+    rng_bits, nbits = _float_bits(dtype)
+    udt = jnp.dtype(f"uint{nbits}")
+    nmant = jnp.finfo(dtype).nmant
+    bits = _combine_bits(*bits, rng_bits)
+    minval = jax.lax.broadcast_to_rank(jax.lax.convert_element_type(minval, dtype), bits.ndim)
+    maxval = jax.lax.broadcast_to_rank(jax.lax.convert_element_type(maxval, dtype), bits.ndim)
+    bits = jax.lax.convert_element_type(bits, udt)
+    fb = jax.lax.shift_right_logical(bits, jnp.array(rng_bits - nmant, udt))
+    fb = jax.lax.bitwise_or(fb, jnp.asarray(np.array(1.0, dtype).view(udt), dtype=udt))
+    floats = jax.lax.bitcast_convert_type(fb, dtype) - jnp.array(1.0, dtype)
+    return jax.lax.max(minval, floats * (maxval - minval) + minval)
+
+
+@functools.partial(jax.jit, static_argnames=("dtype",))
+def _normal_bits(bits, dtype):
+    """``jax.random.normal(key, shape, dtype)`` from the key's two threefry words ``bits``."""
+    lo = np.nextafter(np.array(-1.0, dtype), np.array(0.0, dtype), dtype=dtype)
+    u = _uniform_bits(bits, dtype, lo, np.array(1.0, dtype))
+    return jax.lax.mul(np.array(np.sqrt(2), dtype), jax.lax.erf_inv(u))
+
+
+def _choice_bits(bits, p):
+    """``jax.random.choice(key, len(p), shape, p=p)`` from the key's two threefry words ``bits``."""
+    p_cuml = jnp.cumsum(p)
+    r = p_cuml[-1] * (1 - _uniform_bits(bits, p_cuml.dtype, 0.0, 1.0))
+    return jnp.searchsorted(p_cuml, r).astype(int)
+
+
+def _np_randint(kd, shape, lo: int, hi: int, dtype):
+    """``jax.random.randint(key, shape, lo, hi, dtype)`` of every key ``kd`` (..., 2) (numpy)."""
+    nbits = jnp.iinfo(dtype).bits
+    udt = np.dtype(f"uint{nbits}")
+    k = _np_split(kd, 2)
+    size = int(np.prod(shape, dtype=np.int64))
+    hb, lb = [], []
+    for j, out in ((0, hb), (1, lb)):
+        b1, b2 = _np_words(k[..., j, :], size)
+        b = (b1.astype(np.uint64) << np.uint64(32)) | b2.astype(np.uint64) if nbits == 64 else (b1 ^ b2).astype(udt)
+        out.append(b.reshape(kd.shape[:-1] + tuple(shape)))
+    span = udt.type(max(hi - lo, 1))
+    mult = udt.type(2 ** (nbits // 2)) % span
+    mult = (mult * mult) % span
+    off = ((hb[0] % span) * mult + lb[0] % span) % span
+    return (lo + off.astype(np.int64)).astype(dtype)
+
+
+def _row_bits(kd, C: int):
+    """The random bits of every scenario row (numpy), by stream ``ks = split(row key, 32)``.
+
+    Args:
+      kd: (B, 2) uint32 row keys (``split(key, B)``); C: contact slots.
+
+    Returns:
+      dict with leading axis B: ``b{i}`` the pair of threefry words (uint32, shape of the draw)
+      of stream i, ``link`` (B, C) the randint of stream 6, ``noise_key`` (B, 2) uint32 stream 31.
+    """
+    ks = _np_split(kd, 32)                                              # (B, 32, 2)
+    streams = _stream_shapes(C)
+    sizes = [int(np.prod(shp, dtype=np.int64)) for _, shp in streams]
+    sid = np.repeat([i for i, _ in streams], sizes)                    # one threefry call for all
+    cnt = np.concatenate([np.arange(m, dtype=np.uint32) for m in sizes])
+    w1, w2 = _threefry2x32(ks[:, sid, 0], ks[:, sid, 1], np.zeros_like(cnt), cnt)
+    out, o, B = {}, 0, kd.shape[0]
+    for (i, shp), m in zip(streams, sizes):
+        out[f"b{i}"] = (w1[:, o:o + m].reshape((B,) + shp), w2[:, o:o + m].reshape((B,) + shp))
+        o += m
+    out["link"] = _np_randint(ks[:, 6], (C,), 2, 7, jnp.zeros((), int).dtype)
+    out["noise_key"] = ks[:, 31]
+    return out
+
+
+def _row_bits_jax(key, n: int, C: int, dtype):
+    """:func:`_row_bits` with ``jax.random`` (any PRNG and config, traced keys): the same dict,
+    each stream's bits given as words that :func:`_combine_bits` turns back into them (a
+    scenario ``dtype``)."""
+    ks = jax.vmap(lambda k: jax.random.split(k, 32))(jax.random.split(key, n))
+    width = {"d": _float_bits(dtype)[0], "f": _float_bits(jnp.zeros(()).dtype)[0]}
+    out = {}
+    for (i, shp), (_, _, kind) in zip(_stream_shapes(C), _STREAMS):
+        w = width[kind]
+        b = jax.vmap(lambda k, shp=shp, w=w: jax.random.bits(k, shp, jnp.dtype(f"uint{w}")))(ks[:, i])
+        if w == 64:
+            out[f"b{i}"] = ((b >> 32).astype(jnp.uint32), (b & 0xFFFFFFFF).astype(jnp.uint32))
+        else:
+            out[f"b{i}"] = (b.astype(jnp.uint32), jnp.zeros(b.shape, jnp.uint32))
+    out["link"] = jax.vmap(lambda k: jax.random.randint(k, (C,), 2, 7))(ks[:, 6])
+    out["noise_key"] = jax.random.key_data(ks[:, 31])
+    return out
+
+
+def _sample_one(b, index, *, duration, table, n_contacts, p_motion, p_contact, p_profile, p_polish,
                 kp, q_lo, q_hi, qd_max, dtype):
     A_tab, B_tab, R_tab, Rdh, pdh = table
-    ks = jax.random.split(key, 32)
+    fdt = jnp.zeros(()).dtype
     K = 3
+
+    def uni(i, lo=0.0, hi=1.0, dt=dtype):
+        return _uniform_bits(b[f"b{i}"], dt, lo, hi)
     # ---- motion
-    motion = jax.random.choice(ks[0], 3, p=p_motion).astype(jnp.int32)
-    pose = jax.random.uniform(ks[1], (6,), dtype, q_lo, q_hi)
-    w = jax.random.uniform(ks[2], (6, K), dtype, 0.3, 1.5)
-    A = jax.random.uniform(ks[3], (6, K), dtype, 0.0, 1.0)
+    motion = _choice_bits(b["b0"], p_motion).astype(jnp.int32)
+    pose = uni(1, q_lo, q_hi)
+    w = uni(2, 0.3, 1.5)
+    A = uni(3, 0.0, 1.0)
     A = A * (0.6 * qd_max[:, None] / jnp.maximum(jnp.sum(A * w, -1, keepdims=True), 1e-6))
     A = jnp.minimum(A, 0.5)
-    phi = jax.random.uniform(ks[4], (6, K), dtype, -jnp.pi, jnp.pi)
+    phi = uni(4, -jnp.pi, jnp.pi)
     c_rand = pose - jnp.sum(A * jnp.sin(phi), -1)
     A_sin = jnp.zeros((6, K), dtype).at[:, 0].set(PAPER_SINE_AMP)
     w_sin = jnp.full((6, K), PAPER_SINE_W, dtype)
@@ -274,15 +444,15 @@ def _sample_one(key, index, *, duration, table, n_contacts, p_motion, p_contact,
     # ---- body contacts: slot c lives in [c, c+1) * duration / C
     C = n_contacts
     slot_len = duration / C
-    used = jax.random.uniform(ks[5], (C,)) < p_contact
-    link = jax.random.randint(ks[6], (C,), 2, 7)
+    used = uni(5, dt=fdt) < p_contact
+    link = b["link"]
     link = jnp.where(used, link, 0).astype(jnp.int32)
     li = jnp.clip(link - 1, 0, 5)
-    seg = (jax.random.uniform(ks[7], (C,)) < 0.8).astype(jnp.int32)     # mostly the long capsule
+    seg = (uni(7, dt=fdt) < 0.8).astype(jnp.int32)                     # mostly the long capsule
     seg = jnp.where(R_tab[li, 1] > 0, seg, 0)
     a0, a1, r = A_tab[li, seg], B_tab[li, seg], R_tab[li, seg]
-    s_along = jax.random.uniform(ks[8], (C,), dtype, 0.1, 0.9)
-    ang = jax.random.uniform(ks[9], (C,), dtype, -jnp.pi, jnp.pi)
+    s_along = uni(8, 0.1, 0.9)
+    ang = uni(9, -jnp.pi, jnp.pi)
 
     def surface(a0, a1, r, s, th):
         ax, u, v = _perp_basis(a1 - a0)
@@ -292,41 +462,35 @@ def _sample_one(key, index, *, duration, table, n_contacts, p_motion, p_contact,
     R, p = Rdh[li], pdh[li]
     point = jnp.einsum("cji,cj->ci", R, pb - p)                         # DH frame k = R^T (pb - p)
     normal = jnp.einsum("cji,cj->ci", R, nb)
-    d = jax.random.normal(ks[10], (C, 3), dtype)
+    d = _normal_bits(b["b10"], dtype)
     d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
     d = jnp.where(jnp.sum(d * normal, -1, keepdims=True) > 0, -d, d)   # push into the surface
-    mag = jax.random.uniform(ks[11], (C,), dtype, 5.0, 80.0)
-    prof = jax.random.choice(ks[12], 3, (C,), p=p_profile).astype(jnp.int32)
-    w_imp = jax.random.uniform(ks[13], (C,), dtype, 0.05, 0.2)
-    rise = jnp.select([prof == IMPULSE, prof == RAMP],
-                      [w_imp / 2, jax.random.uniform(ks[14], (C,), dtype, 0.3, 1.5)],
-                      jax.random.uniform(ks[15], (C,), dtype, 0.1, 0.3))
-    hold = jnp.select([prof == IMPULSE, prof == RAMP],
-                      [jnp.zeros((C,), dtype), jax.random.uniform(ks[16], (C,), dtype, 0.0, 0.5)],
-                      jax.random.uniform(ks[17], (C,), dtype, 2.0, 4.0))
-    fall = jnp.select([prof == IMPULSE, prof == RAMP],
-                      [w_imp / 2, jax.random.uniform(ks[18], (C,), dtype, 0.05, 0.2)],
-                      jax.random.uniform(ks[19], (C,), dtype, 0.1, 0.3))
+    mag = uni(11, 5.0, 80.0)
+    prof = _choice_bits(b["b12"], p_profile).astype(jnp.int32)
+    w_imp = uni(13, 0.05, 0.2)
+    rise = jnp.select([prof == IMPULSE, prof == RAMP], [w_imp / 2, uni(14, 0.3, 1.5)], uni(15, 0.1, 0.3))
+    hold = jnp.select([prof == IMPULSE, prof == RAMP], [jnp.zeros((C,), dtype), uni(16, 0.0, 0.5)],
+                      uni(17, 2.0, 4.0))
+    fall = jnp.select([prof == IMPULSE, prof == RAMP], [w_imp / 2, uni(18, 0.05, 0.2)], uni(19, 0.1, 0.3))
     total = rise + hold + fall
     # squeeze a profile that does not fit its slot
     fit = jnp.minimum(1.0, 0.9 * slot_len / total)
     rise, hold, fall, total = rise * fit, hold * fit, fall * fit, total * fit
     start = jnp.arange(C, dtype=dtype) * slot_len
-    t0 = start + jax.random.uniform(ks[20], (C,), dtype) * jnp.maximum(slot_len - total, 0.0)
+    t0 = start + uni(20) * jnp.maximum(slot_len - total, 0.0)
     # ---- polishing on the held part
-    pol = jax.random.uniform(ks[21], ()) < p_polish
-    pt0 = jax.random.uniform(ks[22], (), dtype, 0.0, 0.3) * duration
-    pt1 = pt0 + jax.random.uniform(ks[23], (), dtype, 0.4, 0.7) * duration
-    ppoint = jnp.array([0.0, 0.0, 0.1], dtype) + jax.random.uniform(ks[24], (3,), dtype, -0.05, 0.05)
-    pdir = jax.random.normal(ks[25], (3,), dtype)
+    pol = uni(21, dt=fdt) < p_polish
+    pt0 = uni(22, 0.0, 0.3) * duration
+    pt1 = pt0 + uni(23, 0.4, 0.7) * duration
+    ppoint = jnp.array([0.0, 0.0, 0.1], dtype) + uni(24, -0.05, 0.05)
+    pdir = _normal_bits(b["b25"], dtype)
     pdir = pdir / jnp.linalg.norm(pdir)
-    pbase = jax.random.uniform(ks[26], (), dtype, 15.0, 25.0)
-    pamp = jax.random.uniform(ks[27], (2,), dtype, 0.0, 6.0)
-    pfreq = jax.random.uniform(ks[28], (2,), dtype, 0.3, 3.0)
-    pphase = jax.random.uniform(ks[29], (2,), dtype, -jnp.pi, jnp.pi)
-    pmom = jax.random.normal(ks[30], (3,), dtype) * 0.7
-    noise_key = jax.random.key_data(ks[31])
-    return dict(index=index, key=noise_key, motion=motion, ref_c=ref_c, ref_A=ref_A, ref_w=ref_w,
+    pbase = uni(26, 15.0, 25.0)
+    pamp = uni(27, 0.0, 6.0)
+    pfreq = uni(28, 0.3, 3.0)
+    pphase = uni(29, -jnp.pi, jnp.pi)
+    pmom = _normal_bits(b["b30"], dtype) * 0.7
+    return dict(index=index, key=b["noise_key"], motion=motion, ref_c=ref_c, ref_A=ref_A, ref_w=ref_w,
                 ref_phi=ref_phi, kp=jnp.asarray(kp, dtype), contact_link=link, contact_point=point,
                 contact_dir=d, contact_mag=mag, contact_profile=prof, contact_t0=t0,
                 contact_rise=rise, contact_hold=hold, contact_fall=fall, polish_on=pol,
@@ -354,17 +518,16 @@ def _probs(name, spec, codes):
 
 @functools.partial(jax.jit, static_argnames=("n", "duration", "n_contacts", "p_motion", "p_contact",
                                               "p_profile", "p_polish", "kp", "dtype", "table_key"))
-def _sample(key, *, n, duration, n_contacts, p_motion, p_contact, p_profile, p_polish, kp, dtype,
+def _sample(bits, *, n, duration, n_contacts, p_motion, p_contact, p_profile, p_polish, kp, dtype,
             table_key):
     table, lo, hi, qdm = _TABLES[table_key]
     table = tuple(jnp.asarray(x, dtype) for x in table)
-    keys = jax.random.split(key, n)
     f = functools.partial(_sample_one, duration=duration, table=table, n_contacts=n_contacts,
                           p_motion=jnp.asarray(p_motion), p_contact=p_contact,
                           p_profile=jnp.asarray(p_profile), p_polish=p_polish, kp=kp,
                           q_lo=jnp.asarray(lo, dtype), q_hi=jnp.asarray(hi, dtype),
                           qd_max=jnp.asarray(qdm, dtype), dtype=dtype)
-    return jax.vmap(f)(keys, jnp.arange(n, dtype=jnp.int32))
+    return jax.vmap(f)(bits, jnp.arange(n, dtype=jnp.int32))
 
 
 _TABLES: dict = {}
@@ -425,7 +588,12 @@ def scenarios(key, n: int = 256, duration: float = 10.0, *, robot: Robot | None 
         _TABLES[tk] = (capsule_table(robot), _POSE_LO, _POSE_HI, np.asarray(robot.qd_max, float))
     key = _typed_key(key)
     nc = max(int(n_contacts), 1)
-    out = _sample(key, n=int(n), duration=float(duration), n_contacts=nc,
+    if (isinstance(key, jax.core.Tracer) or str(jax.random.key_impl(key)) != "threefry2x32"
+            or not jax.config.jax_threefry_partitionable):
+        bits = _row_bits_jax(key, int(n), nc, dtype)
+    else:
+        bits = _row_bits(_np_split(np.asarray(jax.random.key_data(key), np.uint32), int(n)), nc)
+    out = _sample(bits, n=int(n), duration=float(duration), n_contacts=nc,
                   p_motion=_probs("motions", motions, MOTIONS),
                   p_contact=float(p_contact) if n_contacts > 0 else 0.0,
                   p_profile=_probs("profiles", profiles, PROFILES), p_polish=float(p_polish),
