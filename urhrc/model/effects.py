@@ -341,12 +341,15 @@ def _groups(robot):
 class EffectStates:
     """State of a robot's stateful effects, one state per kind: the states of all effects of a
     kind stacked along a leading axis (one ``(m,)`` array per leaf for ``m`` effects of the kind),
-    so that a scan carries and updates them as vectors.
+    so that a scan carries them as vectors and updates each kind in one vector operation.
 
-    Why stacked: on a CPU, XLA runs a ``while`` body of more than 8 operations over buffers of
-    more than 512 bytes (a scan's inputs and outputs) as a concurrent task graph, set up again
-    each iteration (about 1 us); one scalar state per effect made 3 or more stateful effects
-    cross that line (see ``benchmarks/RESULTS.md``, bench_memory).
+    Why stacked (XLA:CPU, jax 0.10): a ``while`` loop (a scan) whose body XLA estimates to touch
+    less than 1,024 bytes a step (``xla_cpu_small_while_loop_byte_threshold``) is compiled into
+    one kernel (tens of ns a step); a larger one runs its body op by op, and a body of more than
+    8 ops on buffers over 512 bytes (the scan's input and output rows) as a concurrent task graph
+    set up again each step (about 1 us). With one scalar state per effect each effect brought its
+    own ops and reads of the sample's rows, and 3 effects crossed both lines (see
+    ``benchmarks/RESULTS.md``, bench_memory).
 
     Reads as the tuple it replaces, one entry per effect of ``robot.effects``:
     ``states[k]`` is effect ``k``'s own state (a pytree of scalars; ``()`` for a stateless
@@ -396,9 +399,9 @@ def _joints_input(x: EffectInput, joints):
     """``x`` at the joints ``joints`` (static tuple), stacked: (m,) arrays (``t`` and ``robot`` not)."""
     j = np.asarray(joints)
     if np.array_equal(j, np.arange(j[0], j[0] + len(j))):
-        take = lambda a: a[j[0]:j[0] + len(j)]                             # noqa: E731  (a slice)
-    else:
-        take = lambda a: a[j]                                              # noqa: E731
+        take = lambda a: a[j[0]:j[0] + len(j)]  # a slice
+    else:                                                                   # static slices, no gather
+        take = lambda a: jnp.stack([a[int(i)] for i in j])
     return EffectInput(q=take(x.q), qd=take(x.qd), qdd=take(x.qdd), t=x.t, tau=take(x.tau),
                        drive_gain=take(x.drive_gain), robot=None,
                        tau_dd=None if x.tau_dd is None else take(x.tau_dd))
@@ -434,7 +437,7 @@ def init_state(robot, x: EffectInput):
     for kind, ks in groups:
         t = REGISTRY[kind]
         xj = _joints_input(x, [robot.effects[k].joint for k in ks])
-        out.append(jax.vmap(lambda p, xj: t.init(p, xj._replace(robot=x.robot)),
+        out.append(jax.vmap(lambda p, xj, t=t: t.init(p, xj._replace(robot=x.robot)),
                             in_axes=(0, _XJ_AXES))(_stacked(robot, ks), xj))
     return EffectStates(out, _where(robot, groups))
 
@@ -444,9 +447,68 @@ def _as_states(robot, groups, state):
     if isinstance(state, EffectStates):
         return state, False
     per = list(state)
-    stack = lambda *a: jnp.stack(a)                                        # noqa: E731
+    stack = lambda *a: jnp.stack(a)
     return EffectStates([jax.tree_util.tree_map(stack, *[per[k] for k in ks]) for _, ks in groups],
                         _where(robot, groups)), True
+
+
+def _rows(st):
+    """Each kind's state of ``st`` as one ``(leaves, m)`` array where its leaves are (m,) arrays of
+    one dtype (else the kind's pytree as it is): the carry of :func:`recording_currents`' scan."""
+    out = []
+    for g in st.groups:
+        leaves = jax.tree_util.tree_leaves(g)
+        same = len({(a.dtype, a.shape) for a in leaves}) == 1 and leaves[0].ndim == 1
+        out.append(jnp.stack(leaves) if same else g)
+    return tuple(out)
+
+
+def _unrows(c, like, batched=False):
+    """Inverse of :func:`_rows` (``like``: an :class:`EffectStates` of the same robot); ``batched``:
+    ``c``'s arrays have a leading sample axis, ``(N, leaves, m)``."""
+    groups = []
+    for a, g in zip(c, like.groups):
+        td = jax.tree_util.tree_structure(g)
+        if td == jax.tree_util.tree_structure(a):            # kept as it was
+            groups.append(a)
+        else:
+            groups.append(jax.tree_util.tree_unflatten(td, [a[:, i] if batched else a[i]
+                                                             for i in range(td.num_leaves)]))
+    return EffectStates(groups, like.where)
+
+
+def _with_robot(robot, x):
+    return x._replace(robot=robot.replace(effects=())) if x.robot is None else x
+
+
+def _stateful_torque(robot, x: EffectInput, st, dt):
+    """``(tau (n,) [N m], next EffectStates)`` of the robot's stateful torque kinds, each kind
+    one vector update (``st``: :class:`EffectStates`)."""
+    out = jnp.zeros_like(x.qd)
+    new = list(st.groups)
+    for kind, ks in _groups(robot):
+        t = REGISTRY[kind]
+        if t.stage != "torque":
+            continue
+        g, joints = st.where[ks[0]][0], [robot.effects[k].joint for k in ks]
+        new[g], v = jax.vmap(lambda p, s, xj, t=t: t.update(p, s, xj._replace(robot=x.robot), dt),
+                             in_axes=(0, 0, _XJ_AXES))(_stacked(robot, ks), st.groups[g], _joints_input(x, joints))
+        out = out + _spread(v, joints, out.shape[0])
+    return out, EffectStates(new, st.where)
+
+
+def _stateless_torque(robot, x: EffectInput):
+    """Joint torque (n,) [N m] of the robot's memoryless torque kinds."""
+    out = jnp.zeros_like(x.qd)
+    for _, e in _acting(robot, "torque"):
+        t = e.type
+        if t.stateful:
+            continue
+        if t.coupled:
+            out = out + t.fn(e.params, x)
+        else:
+            out = out.at[e.joint].add(t.fn(e.params, _joint_input(x, e.joint)))
+    return out
 
 
 def torque(robot, x: EffectInput, state=None, dt=None):
@@ -464,35 +526,15 @@ def torque(robot, x: EffectInput, state=None, dt=None):
     Returns:
       ``(tau (n,), state)``.
     """
-    if x.robot is None:
-        x = x._replace(robot=robot.replace(effects=()))
-    out = jnp.zeros_like(x.qd)
-    groups = [(kind, ks) for kind, ks in _groups(robot) if REGISTRY[kind].stage == "torque"]
-    if groups:
-        if state is None or dt is None:
-            raise EffectNotSupported(f"effect {groups[0][0]!r} carries state: pass state= and dt=")
-        st, legacy = _as_states(robot, _groups(robot), state)
-        new = list(st.groups)
-        for kind, ks in groups:
-            t, g = REGISTRY[kind], st.where[ks[0]][0]
-            joints = [robot.effects[k].joint for k in ks]
-            new[g], v = jax.vmap(lambda p, s, xj: t.update(p, s, xj._replace(robot=x.robot), dt),
-                                 in_axes=(0, 0, _XJ_AXES))(_stacked(robot, ks), st.groups[g],
-                                                          _joints_input(x, joints))
-            out = out + _spread(v, joints, out.shape[0])
-        st = EffectStates(new, st.where)
-        state = tuple(st) if legacy else st
-    elif state is None:
-        state = tuple(() for _ in getattr(robot, "effects", ()))
-    for _, e in _acting(robot, "torque"):
-        t = e.type
-        if t.stateful:
-            continue
-        if t.coupled:
-            out = out + t.fn(e.params, x)
-        else:
-            out = out.at[e.joint].add(t.fn(e.params, _joint_input(x, e.joint)))
-    return out, state
+    x = _with_robot(robot, x)
+    groups = _groups(robot)
+    if not any(REGISTRY[kind].stage == "torque" for kind, _ in groups):
+        return _stateless_torque(robot, x), (tuple(() for _ in robot.effects) if state is None else state)
+    if state is None or dt is None:
+        raise EffectNotSupported(f"effect {groups[0][0]!r} carries state: pass state= and dt=")
+    st, legacy = _as_states(robot, groups, state)
+    out, st = _stateful_torque(robot, x, st, dt)
+    return out + _stateless_torque(robot, x), (tuple(st) if legacy else st)
 
 
 def measured_current(robot, x: EffectInput, current):
@@ -536,18 +578,22 @@ def recording_currents(robot, t, q, qd, qdd, i_rigid, tau=None, tau_dd=None):
                      robot=None, tau_dd=tau_dd)
     rb = robot.replace(effects=())
     one = lambda x: x._replace(robot=rb)                                   # noqa: E731
+    xn = xs._replace(robot=None)
+    tau_fx = jax.vmap(lambda x: _stateless_torque(robot, one(x)))(xn)
     if has_state(robot):
-        x0 = jax.tree_util.tree_map(lambda a: a[0], xs._replace(robot=None))
-        s0 = init_state(robot, one(x0))
+        s0 = init_state(robot, one(jax.tree_util.tree_map(lambda a: a[0], xn)))
         dts = jnp.concatenate([jnp.zeros(1, t.dtype), jnp.diff(t)])
-
-        def body(s, inp):
-            x, dt_ = inp
-            tau_e, s = torque(robot, one(x), s, dt_)
-            return s, tau_e
-        _, tau_fx = jax.lax.scan(body, s0, (xs._replace(robot=None), dts))
-    else:
-        tau_fx = jax.vmap(lambda x: torque(robot, one(x))[0])(xs._replace(robot=None))
+        # the scan carries the states only, each kind's leaves as one (leaves, m) array, so that its
+        # body stays small (XLA:CPU then runs the whole loop as one kernel: EffectStates says why);
+        # the torques follow from the state before each sample, for all samples at once
+        def body(c, inp):
+            c = _rows(_stateful_torque(robot, one(inp[0]), _unrows(c, s0), inp[1])[1])
+            return c, c
+        c0 = _rows(s0)
+        c_after = jax.lax.scan(body, c0, (xn, dts))[1]                   # (N, leaves, m) per kind
+        s_before = _unrows(jax.tree_util.tree_map(lambda a0, a: jnp.concatenate([a0[None], a[:-1]]), c0, c_after),
+                           s0, batched=True)
+        tau_fx = tau_fx + jax.vmap(lambda x, s, dt_: _stateful_torque(robot, one(x), s, dt_)[0])(xn, s_before, dts)
     i = i_rigid + tau_fx / K
     i = jax.vmap(lambda x, c: measured_current(robot, one(x), c))(xs._replace(robot=None), i)
     return apply_trajectory([e for e in getattr(robot, "effects", ()) if e.type.trajectory is not None], t, i)
