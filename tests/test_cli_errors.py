@@ -105,6 +105,9 @@ CASES = [
     ("tune", "iters zero", ["--iters", "0", "--out", "{OUT}/g.json"], ()),
     ("tune", "recording as model", ["--robot", "{rec}", "--out", "{OUT}/g.json"], ()),
     ("tune", "bad plant effect", ["--plant-effect", "bogus", "--out", "{OUT}/g.json"], ()),
+    ("tune", "weight unknown term", ["--weight", "fals=40", "--out", "{OUT}/g.json"], ()),
+    ("tune", "weight negative", ["--weight", "false=-1", "--out", "{OUT}/g.json"], ()),
+    ("tune", "grace negative", ["--grace", "-0.1", "--out", "{OUT}/g.json"], ()),
     # --- sweep
     ("sweep", "wrong robot", ["--robot", "ur10ee", "--out", "{OUT}"], ()),
     ("sweep", "scenarios negative", ["--scenarios", "-3", "--out", "{OUT}"], ()),

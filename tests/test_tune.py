@@ -64,6 +64,23 @@ def test_metrics_planted():
     assert m["false_alarms_per_hour_polishing"] == pytest.approx(2 / (free[2].sum() * dt / 3600))
     assert m["false_alarms_per_hour_idle"] == pytest.approx(1 / (free[1].sum() * dt / 3600))
     assert m["false_alarms_per_hour_motion"] == 0.0
+    # false-alarm time, no grace: every flagged tick outside an episode (after the first 11 ticks)
+    # counts, the 10 + 20 + 5 ticks flagged after the two detected episodes too
+    outside = ~lc
+    outside[:, :11] = False
+    assert m["false_alarm_time"] == pytest.approx((10 + 20 + 5 + 10 + 5 + 5) / outside.sum())
+    after = np.zeros((B, T), bool)
+    for b, k1 in [(0, 200), (0, 600), (1, 300)]:
+        after[b, k1:k1 + 50] = True
+    assert m["false_alarm_time_after"] == pytest.approx((10 + 20 + 5) / after.sum())
+    # ... the number urhrc detect reports on a labelled recording (its own scorer, row 1 alone)
+    from urhrc.detect.score import score_events
+    t = np.arange(T) * dt
+    keep = slice(11, T)
+    sc = score_events(t[keep], dc[1, keep], dl[1, keep], [{"t_start": 2.0, "t_end": 3.0}])
+    m1 = mt.compute(dt, dc[1:2], dl[1:2], lc[1:2], ll[1:2], F[1:2], grace=0.5, skip=0.1)
+    assert m1["false_alarm_time"] == pytest.approx(sc["false_alarm_fraction"], abs=1.5 / T)
+    assert sc["false_alarm_fraction"] > 0.03          # 35 flagged ticks of ~890: not a vacuous match
     # table renders every row
     txt = mt.table({"a": m, "b": m}, markdown=True)
     assert "detection rate" in txt and txt.count("\n") > 15

@@ -113,6 +113,26 @@ def _precheck(a):
                 raise ValueError(f"--{flag} {path}: cannot write under {d}; fix: give a writable path")
 
 
+def _weights(specs) -> dict:
+    """The surrogate weights: the defaults with ``--weight TERM=VALUE`` applied (ValueError, one line)."""
+    from .objective import WEIGHTS
+    out = dict(WEIGHTS)
+    for spec in specs:
+        name, sep, val = spec.partition("=")
+        name = name.strip()
+        if not sep or name not in WEIGHTS:
+            raise ValueError(f"--weight {spec!r}: expected TERM=VALUE with TERM one of {', '.join(WEIGHTS)}; "
+                             f"fix: e.g. --weight false=40")
+        try:
+            v = float(val)
+        except ValueError:
+            v = float("nan")
+        if not (v >= 0 and v < float("inf")):
+            raise ValueError(f"--weight {spec!r}: the weight must be a number >= 0; fix: e.g. --weight {name}=4")
+        out[name] = v
+    return out
+
+
 def main_tune(argv=None) -> int:
     p = ArgumentParser(prog="urhrc tune", description="Tune G, K_r, thresholds and r_th by gradient (optax).")
     _common(p)
@@ -121,12 +141,19 @@ def main_tune(argv=None) -> int:
     p.add_argument("--resync", type=positive(int), default=10, help="closed-loop rollout every N iterations")
     p.add_argument("--batch", type=positive(int), default=None, help="replay minibatch rows per iteration")
     p.add_argument("--held-out", type=positive(int), default=None, help="held-out scenarios (default: --scenarios)")
+    p.add_argument("--weight", action="append", default=[], metavar="TERM=VALUE",
+                   help="a surrogate weight (repeatable; terms miss, false, iso, push, still; defaults "
+                        "miss=1 false=4 iso=0.05 push=0.2 still=0.2), e.g. --weight false=40")
+    p.add_argument("--grace", type=positive(float, zero=True), default=0.5,
+                   help="[s] after a contact ends during which a flag is not penalised as a false alarm (0: every "
+                        "flag outside a contact is, as urhrc detect scores a labelled recording)")
     p.add_argument("--shard", action="store_true", help="shard the replay batch over all devices")
     p.add_argument("--out", default="gains.json")
     p.add_argument("--table", default=None, help="also write the comparison table (Markdown) here")
     a = p.parse_args(argv)
     try:
         _precheck(a)
+        a.weights = _weights(a.weight)
     except ValueError as exc:
         print(f"urhrc tune: error: {exc}", file=sys.stderr)
         return 2
@@ -170,14 +197,14 @@ def _tune(a, rep) -> int:
             last[0] = now
     with rep.stage(f"tuning, {a.iters} iterations (the first one compiles the rollout and its gradient)", done=False):
         gains, hist = tune(prob, train, iters=a.iters, lr=a.lr, resync=a.resync, batch=a.batch, backend=a.backend,
-                           mesh=mesh, progress=False, callback=on_iter)
+                           mesh=mesh, progress=False, callback=on_iter, grace=a.grace, weights=a.weights)
     t_tune = time.perf_counter() - t0
     with rep.stage(f"evaluating the paper's gains on {n_held} held-out scenarios"):
-        m_paper = evaluate(prob, held, paper_gains(), backend=a.backend)
+        m_paper = evaluate(prob, held, paper_gains(), backend=a.backend, grace=a.grace)
     with rep.stage(f"evaluating the tuned gains on {n_held} held-out scenarios"):
-        m_tuned = evaluate(prob, held, gains, backend=a.backend)
+        m_tuned = evaluate(prob, held, gains, backend=a.backend, grace=a.grace)
     gains.update(seed=a.seed, scenario_set={**_set_meta(a, a.seed, a.scenarios), "held_out_seed": a.seed + 1000,
-                                            "held_out_n": n_held},
+                                            "held_out_n": n_held, "grace": a.grace, "weights": a.weights},
                  robot=prob.robot_id, metrics={"held_out_tuned": jsonable(m_tuned), "held_out_paper": jsonable(m_paper),
                                                "tune_wall_s": t_tune, "loss_first": hist["loss"][0],
                                                "loss_last": hist["loss"][-1]})

@@ -13,6 +13,11 @@ which a detection still counts for it and no false alarm is counted):
   equals the true link.
 * **false alarm**: a rising edge of the ``contact`` flag at a contact-free tick (no episode
   and not within ``grace`` after one; the first ``skip`` seconds of a row are ignored).
+* **false-alarm time**: the fraction of the time outside every episode (after ``skip``) that
+  the flag is on, with no grace: a flag held on after a contact ends counts, as in
+  ``urhrc detect``'s score of a labelled recording (:func:`urhrc.detect.score.score_events`), so the
+  two are the same number on simulated and on real data. ``false_alarm_time_after`` is the
+  same fraction over the first ``grace`` seconds after each episode only (the release).
   Rates per hour of contact-free operation, split into nominal motion (moving rows, no
   polishing), polishing (polishing wrench on, up to 35 N) and idle holding.
 * **polishing position error**: ``||p - p_d||`` on contact-free polishing ticks of holding
@@ -127,6 +132,11 @@ def compute(dt: float, det_contact, det_link, lab_contact, lab_link, lab_force, 
     cats = {"motion": free & mov[:, None] & ~pol, "polishing": free & pol, "idle": free & ~mov[:, None] & ~pol}
     hours = free.sum() * dt / 3600.0
     out["contact_free_hours"] = float(hours)
+    outside = ~lc
+    outside[:, : int(round(skip / dt)) + 1] = False
+    after = outside & busy_mask(lc, g)
+    out["false_alarm_time"] = float((dc & outside).sum() / outside.sum()) if outside.any() else float("nan")
+    out["false_alarm_time_after"] = float((dc & after).sum() / after.sum()) if after.any() else float("nan")
     out["false_alarms"] = int(fa.sum())
     out["false_alarms_per_hour"] = float(fa.sum() / hours) if hours > 0 else float("nan")
     for nm, m in cats.items():
@@ -189,6 +199,8 @@ TABLE_ROWS = (("detection_rate", "detection rate", "{:.3f}"),
               ("false_alarms_per_hour_motion", "  during nominal motion", "{:.1f}"),
               ("false_alarms_per_hour_polishing", "  during polishing (<= 35 N)", "{:.1f}"),
               ("false_alarms_per_hour_idle", "  holding, idle", "{:.1f}"),
+              ("false_alarm_time", "false-alarm time (no grace, as urhrc detect)", "{:.4f}"),
+              ("false_alarm_time_after", "  within the grace after a contact", "{:.4f}"),
               ("isolation_accuracy", "isolation accuracy", "{:.3f}"),
               ("delay_median_ms", "delay median [ms]", "{:.0f}"),
               ("delay_p95_ms", "delay p95 [ms]", "{:.0f}"),

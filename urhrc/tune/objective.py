@@ -20,8 +20,9 @@ Surrogate terms (each a weighted mean over ticks, weights from the labels, :func
 
 * ``miss``: ``1 - soft_contact`` on contact ticks whose true joint torque is detectable
   (``max |tau_c| > tau_floor``): detection rate and delay;
-* ``false``: ``soft_contact`` on contact-free ticks (outside an episode and its grace):
-  false alarms, during motion and polishing;
+* ``false``: ``soft_contact`` on contact-free ticks (outside an episode and the ``grace`` seconds
+  after it; ``grace = 0`` penalises a flag held after the contact ends too, as ``urhrc detect``
+  scores a real recording): false alarms, during motion, polishing and the release;
 * ``iso``: ``-log P(j_c = true link)`` from ``soft_link`` on those contact ticks;
 * ``push``: ``relu(v_push - ||qd_null||)^2 / v_push^2`` on push ticks of holding rows (the
   push must reorient the part at ``v_push`` rad/s);

@@ -120,7 +120,7 @@ def take_rows(tree, idx):
 
 def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, batch: int | None = None,
          base: dict | None = None, weights=None, seed: int = 0, backend: str | None = None,
-         mesh=None, progress: bool = True, callback: Callable | None = None):
+         mesh=None, progress: bool = True, callback: Callable | None = None, grace: float = 0.5):
     """Tune the gains on the scenario set ``scen``.
 
     Args:
@@ -134,6 +134,9 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
       seed: minibatch seed. backend: rollout backend. mesh: a ``jax.sharding.Mesh`` with a
         ``"batch"`` axis (:mod:`urhrc.tune.sharding`) to spread the replay over devices.
       progress: stderr progress bar. callback: ``f(it, loss, theta)``.
+      grace: [s] after a contact's end during which the flag is not penalised as a false alarm
+        (:func:`urhrc.tune.objective.tick_weights`; 0: every flagged tick outside a contact is, as
+        ``urhrc detect`` scores a real recording).
 
     Returns:
       ``(gains dict, history dict)`` (history: ``loss`` per iteration, ``rollout_s``,
@@ -154,7 +157,7 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
             if it % max(int(resync), 1) == 0:
                 t0 = time.perf_counter()
                 tr = ob.closed_loop(prob, scen, params_from_theta(prob, theta, base), backend=backend)
-                data = ob.replay_data(prob, tr, scen)
+                data = ob.replay_data(prob, tr, scen, grace)
                 del tr
                 if mesh is not None:
                     data = sharding.shard_batch(data, mesh)
@@ -183,11 +186,11 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
     return gains_from_theta(prob, theta, base), hist
 
 
-def evaluate(prob, scen, gains, backend: str | None = None, chunk: int | None = None) -> dict:
+def evaluate(prob, scen, gains, backend: str | None = None, chunk: int | None = None, grace: float = 0.5) -> dict:
     """Hard metrics (:func:`urhrc.tune.metrics.from_traces`) of ``gains`` on ``scen`` in closed loop."""
     from .metrics import from_traces
     if chunk is None or chunk >= scen.n:
-        return from_traces(prob, ob.closed_loop(prob, scen, gains, backend=backend), scen)
+        return from_traces(prob, ob.closed_loop(prob, scen, gains, backend=backend), scen, grace)
     # chunked: concatenate traces on the host
     parts = []
     for i in range(0, scen.n, chunk):
@@ -196,4 +199,4 @@ def evaluate(prob, scen, gains, backend: str | None = None, chunk: int | None = 
     sc = jax.tree_util.tree_map(lambda *x: np.concatenate(x, 0), *[p[0] for p in parts])
     tr = parts[0][1]._replace(**{f: jax.tree_util.tree_map(lambda *x: np.concatenate(x, 0), *[getattr(p[1], f) for p in parts])
                                  for f in ("meas", "qd_cmd", "info", "labels", "state")})
-    return from_traces(prob, tr, sc)
+    return from_traces(prob, tr, sc, grace)

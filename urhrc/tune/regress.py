@@ -33,9 +33,10 @@ With ``d`` the change from the baseline in the good direction:
   refuses a set where an overall metric cannot fail.
 
 Gated: detection rate (overall, while moving, while holding, per link, force bin and
-profile), false alarms per hour (overall, motion, polishing, idle), isolation accuracy,
-detection delay (median and 95th percentile) and the flange position error while polishing
-(RMS and max).
+profile), false alarms per hour (overall, motion, polishing, idle), the false-alarm time (the
+fraction of contact-free time flagged, a flag held after a contact included; gated once the
+baseline has it), isolation accuracy, detection delay (median and 95th percentile) and the
+flange position error while polishing (RMS and max).
 """
 from __future__ import annotations
 
@@ -56,18 +57,18 @@ TOLERANCE = {"detection_rate": 0.1, "detection_rate_moving": 0.15, "detection_ra
              "false_alarms_per_hour": 30.0, "false_alarms_per_hour_motion": 30.0,
              "false_alarms_per_hour_polishing": 30.0, "false_alarms_per_hour_idle": 30.0,
              "isolation_accuracy": 0.1, "delay_median_ms": 60.0, "delay_p95_ms": 250.0,
-             "polish_pos_err_rms_mm": 0.05, "polish_pos_err_max_mm": 0.25}
+             "polish_pos_err_rms_mm": 0.05, "polish_pos_err_max_mm": 0.25, "false_alarm_time": 0.005}
 DEFAULT_TOL = TOLERANCE          # (the old name)
 _DET_GROUPS = ("detection_rate_by_link", "detection_rate_by_force", "detection_rate_by_profile")
 _SCALARS = ("detection_rate", "detection_rate_moving", "detection_rate_holding", "isolation_accuracy",
             "false_alarms_per_hour", "false_alarms_per_hour_motion", "false_alarms_per_hour_polishing",
             "false_alarms_per_hour_idle", "delay_median_ms", "delay_p95_ms", "polish_pos_err_rms_mm",
-            "polish_pos_err_max_mm")
+            "polish_pos_err_max_mm", "false_alarm_time")
 HIGHER_IS_BETTER = ("detection_rate", "isolation_accuracy")      # prefixes
 #: overall metrics a baseline must be able to fail on (make_baseline refuses otherwise)
 MUST_GATE = ("detection_rate", "isolation_accuracy", "delay_median_ms", "false_alarms_per_hour",
              "polish_pos_err_rms_mm")
-_UNIT = {"false": "/h", "delay": " ms", "polish": " mm"}
+_UNIT = {"false_alarm_time": "", "false": "/h", "delay": " ms", "polish": " mm"}
 
 
 class BaselineError(ValueError):
