@@ -261,7 +261,9 @@ def _perp_basis(axis):
 # (tests/test_scenarios_rng.py; XLA:CPU contracts a multiply and an add of one kernel into an
 # FMA or not depending on the kernel's exact form, so even a rewrite of the same arithmetic can
 # move a result by an ulp). Keys of another PRNG, the non-partitionable threefry, or traced keys
-# take the jax.random path (:func:`_row_bits_jax`), same words, same program.
+# take the jax.random path (:func:`_row_bits_jax`): the same bits into the same program, though
+# there a float32 result may differ by an ulp from what the all-jax.random sampler gave (its
+# kernels had another form; seen on polish_t1).
 _ROT = ((13, 15, 26, 6), (17, 29, 16, 24))
 #: per stream ``ks[i]`` of a row (i = 0..30; 6 is the randint, 31 the noise key): the shape of
 #: its draw ("C": contact slots) and its dtype ("f": JAX's default float, "d": the scenario's)
