@@ -68,7 +68,7 @@ HIGHER_IS_BETTER = ("detection_rate", "isolation_accuracy")      # prefixes
 #: overall metrics a baseline must be able to fail on (make_baseline refuses otherwise)
 MUST_GATE = ("detection_rate", "isolation_accuracy", "delay_median_ms", "false_alarms_per_hour",
              "polish_pos_err_rms_mm")
-_UNIT = {"false_alarm_time": "", "false": "/h", "delay": " ms", "polish": " mm"}
+_UNIT = {"false_alarm_time": " (fraction)", "false": "/h", "delay": " ms", "polish": " mm"}
 
 
 class BaselineError(ValueError):
@@ -191,6 +191,8 @@ def _num(key: str, v) -> str:
         return "-"
     if key.startswith("delay"):
         return f"{v:.0f} ms"
+    if key == "false_alarm_time":
+        return f"{100 * v:.2f} %"
     if key.startswith("false"):
         return f"{v:.1f}/h"
     if key.startswith("polish"):
