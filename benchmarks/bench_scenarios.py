@@ -66,9 +66,8 @@ def main(argv=None) -> int:
     if a.ref:
         src = subprocess.run(["git", "show", f"{a.ref}:urhrc/sim/scenarios.py"], cwd=ROOT, capture_output=True,
                              text=True, check=True).stdout
-        tmp = tempfile.NamedTemporaryFile("w", suffix="_scenarios.py", delete=False)
-        tmp.write(src)
-        tmp.close()
+        with tempfile.NamedTemporaryFile("w", suffix="_scenarios.py", delete=False) as tmp:
+            tmp.write(src)
         variants[a.ref] = tmp.name
     res: dict = {}
     loads = [_load()]
