@@ -452,28 +452,28 @@ def _as_states(robot, groups, state):
                         _where(robot, groups)), True
 
 
+def _packable(g):
+    leaves = jax.tree_util.tree_leaves(g)
+    return len({(a.dtype, a.shape) for a in leaves}) == 1 and leaves[0].ndim == 1
+
+
 def _rows(st):
     """Each kind's state of ``st`` as one ``(leaves, m)`` array where its leaves are (m,) arrays of
     one dtype (else the kind's pytree as it is): the carry of :func:`recording_currents`' scan."""
-    out = []
-    for g in st.groups:
-        leaves = jax.tree_util.tree_leaves(g)
-        same = len({(a.dtype, a.shape) for a in leaves}) == 1 and leaves[0].ndim == 1
-        out.append(jnp.stack(leaves) if same else g)
-    return tuple(out)
+    return tuple(jnp.stack(jax.tree_util.tree_leaves(g)) if _packable(g) else g for g in st.groups)
 
 
 def _unrows(c, like, batched=False):
-    """Inverse of :func:`_rows` (``like``: an :class:`EffectStates` of the same robot); ``batched``:
-    ``c``'s arrays have a leading sample axis, ``(N, leaves, m)``."""
+    """Inverse of :func:`_rows` (``like``: the :class:`EffectStates` ``c`` was made from, or one of
+    the same robot); ``batched``: ``c``'s arrays have a leading sample axis, ``(N, leaves, m)``."""
     groups = []
     for a, g in zip(c, like.groups):
-        td = jax.tree_util.tree_structure(g)
-        if td == jax.tree_util.tree_structure(a):            # kept as it was
-            groups.append(a)
-        else:
+        if _packable(g):
+            td = jax.tree_util.tree_structure(g)
             groups.append(jax.tree_util.tree_unflatten(td, [a[:, i] if batched else a[i]
                                                              for i in range(td.num_leaves)]))
+        else:
+            groups.append(a)
     return EffectStates(groups, like.where)
 
 
