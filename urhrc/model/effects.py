@@ -529,7 +529,8 @@ def torque(robot, x: EffectInput, state=None, dt=None):
     x = _with_robot(robot, x)
     groups = _groups(robot)
     if not any(REGISTRY[kind].stage == "torque" for kind, _ in groups):
-        return _stateless_torque(robot, x), (tuple(() for _ in robot.effects) if state is None else state)
+        return _stateless_torque(robot, x), (tuple(() for _ in getattr(robot, "effects", ())) if state is None
+                                             else state)
     if state is None or dt is None:
         raise EffectNotSupported(f"effect {groups[0][0]!r} carries state: pass state= and dt=")
     st, legacy = _as_states(robot, groups, state)
