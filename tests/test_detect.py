@@ -339,3 +339,54 @@ def test_rate_from_file():
         core.recording_rate(t, 125.0)
     with pytest.raises(core.DetectInputError, match="increase"):
         core.recording_rate(np.array([0.0, 0.1, 0.1]))
+
+
+# ------------------------------------------------------------------ urhrc regress --recordings
+def test_regress_recordings_gate(tmp_path, robot, capsys):
+    """The recordings gate on a planted push and a contact-free run: written, rerun ok, fails when broken."""
+    from urhrc import cli
+    from urhrc.detect import gate
+    a, ev = plant_push(at_rest(robot), robot, 5.0, 3, [-0.25, 0.0, 0.05], [0.0, 25.0, -40.0])
+    io.save(io.Dataset(t=a["t"], q=a["q"], qd=a["qd"], current=a["current"], robot="ur10e"), tmp_path / "push.npz")
+    r = at_rest(robot, seed=1)
+    io.save(io.Dataset(t=r["t"], q=r["q"], qd=r["qd"], current=r["current"], robot="ur10e"), tmp_path / "rest.npz")
+    (tmp_path / "ev.csv").write_text(f"t_start,t_end,link\n{ev['t_start']},{ev['t_end']},3\n")
+    spec = {"format": gate.FORMAT, "version": 1, "recordings": [
+        {"name": "push", "recording": "push.npz", "events": "ev.csv", "robot": str(MODEL), "gains": str(GAINS)},
+        {"name": "rest", "recording": "rest.npz", "robot": str(MODEL), "gains": str(GAINS)}]}
+    f = tmp_path / "recordings.json"
+    f.write_text(json.dumps(spec))
+    assert cli.main(["regress", "--write-baseline", "--recordings", str(f), "--quiet"]) == 0
+    stored = {e["name"]: e["metrics"] for e in json.loads(f.read_text())["recordings"]}
+    # against urhrc detect's own scorer on the same arrays (independent of the gate's plumbing)
+    res = detect(robot, a, _gains_file())
+    m = score.score_events(a["t"], res["contact"], res["link"], [ev])
+    assert stored["push"]["detection_rate"] == 1.0 == m["detection_rate"]
+    assert stored["push"]["delay_median_ms"] == pytest.approx(m["delays_s"][0] * 1e3, abs=1e-3)
+    assert 0 <= stored["push"]["delay_median_ms"] < 300
+    assert stored["rest"]["false_alarm_time"] == 0.0 and "detection_rate" not in stored["rest"]
+    doc = gate.load(f)
+    ok = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
+    assert ok and all(row["verdict"] == "ok" for row in ok), ok
+    # thresholds x10: the push is missed, the gate says worse
+    bad = gate.compare(doc, [gate.run_one(e, override="th_scale=10") for e in doc["recordings"]])
+    verdicts = {(row["recording"], row["metric"]): row["verdict"] for row in bad}
+    assert verdicts[("push", "detection_rate")] == "worse"
+    # a missing input is a one-line error naming it, before any work
+    spec["recordings"][1]["recording"] = "${data}/nowhere.csv"
+    f.write_text(json.dumps(spec))
+    assert cli.main(["regress", "--recordings", str(f), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nowhere.csv" in err[0] and "URHRC_DATA" in err[0]
+
+
+@pytest.mark.skipif(not PUSH.exists(), reason=f"real UR10e data not found at {PUSH} (set URHRC_DATA)")
+def test_shipped_recordings_gate_holds():
+    """data/regress/recordings.json: the real recordings rerun through urhrc detect give its stored metrics."""
+    from urhrc.detect import gate
+    doc = gate.load(ROOT / "data" / "regress" / "recordings.json")
+    rows = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
+    assert len(doc["recordings"]) == 15 and len(rows) == 2 * 15 + 3
+    assert [r for r in rows if r["verdict"] != "ok"] == []
+    push = {r["metric"]: r["now"] for r in rows if r["recording"] == "push_pose_1"}
+    assert push["detection_rate"] == 1.0 and push["false_alarm_time"] < 0.02      # docs/detection_ur10e.md

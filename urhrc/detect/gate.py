@@ -1,0 +1,158 @@
+"""The regression gate on recordings: rerun ``urhrc detect`` on fixed recordings, compare with stored metrics.
+
+``urhrc regress --recordings FILE`` (beside the scenario set of :mod:`urhrc.tune.regress`). The file
+lists recordings with the model and gains to detect with and, for labelled ones, their events::
+
+    {"format": "urhrc-regress-recordings", "version": 1,
+     "tolerance": {"false_alarm_time": 0.005, ...},         # optional, over DEFAULT_TOLERANCE
+     "recordings": [
+       {"name": "push_pose_1",
+        "recording": "${data}/ur10e-real/collision/ur-20_01_22-push_pose_1.csv",
+        "events": "../labels/push_pose_1.events.csv",      # optional: none = contact-free
+        "robot": "../models/ur10e_full", "gains": "../gains/ur10e_rest.json",
+        "metrics": {"detection_rate": 1.0, "delay_median_ms": 132.0, ...}}]}
+
+Paths are relative to the file's folder; ``${data}`` is :func:`urhrc.io.paths.data_root`
+(``$URHRC_DATA``, else ``../shared/data`` beside the repository). The gated metrics per recording
+(:func:`urhrc.detect.score.score_events`, delays in ms) and the rule are those of
+:func:`urhrc.tune.regress.verdict`: ``detection_rate`` (higher is better; labelled recordings
+only), ``delay_median_ms``, ``delay_max_ms``, ``false_alarm_time`` (the fraction of the time
+outside every event that is flagged) and ``false_episodes`` (episodes that overlap no event),
+each with an absolute tolerance in its unit. A recording that is missing is an input error
+(exit 2), never a silent pass.
+"""
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "urhrc-regress-recordings"
+#: absolute tolerances per metric (fraction, ms, count): one missed push of four is worse, one more
+#: false episode is worse
+DEFAULT_TOLERANCE = {"detection_rate": 0.1, "delay_median_ms": 60.0, "delay_max_ms": 100.0,
+                     "false_alarm_time": 0.005, "false_episodes": 0.5}
+GATED = tuple(DEFAULT_TOLERANCE)
+
+
+class GateError(ValueError):
+    """A recordings file that is missing, malformed, or names a missing input; the message names the fix."""
+
+
+def _resolve(base: Path, text: str) -> Path:
+    from ..io.paths import data_root
+    s = str(text).replace("${data}", str(data_root()))
+    p = Path(os.path.expanduser(s))
+    return p if p.is_absolute() else (base / p)
+
+
+def load(path) -> dict:
+    """Read and check a recordings file; every input it names must exist (:class:`GateError`)."""
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise GateError(f"--recordings '{p}': no such file; fix: give the file (e.g. data/regress/recordings.json)") from None
+    except (OSError, ValueError) as exc:
+        raise GateError(f"--recordings '{p}' is not JSON ({type(exc).__name__}); fix: pass a file of format "
+                        f"'{FORMAT}'") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("recordings"), list):
+        raise GateError(f"--recordings '{p}' is not a '{FORMAT}' file (no 'format' / 'recordings'); fix: see "
+                        "urhrc/detect/gate.py for the layout")
+    base = p.resolve().parent
+    out = []
+    for k, e in enumerate(doc["recordings"]):
+        where = f"--recordings '{p}', entry {k + 1}"
+        if not isinstance(e, dict) or not all(isinstance(e.get(f), str) for f in ("recording", "robot", "gains")):
+            raise GateError(f"{where}: needs 'recording', 'robot' and 'gains' (paths); fix: add them")
+        r = dict(e, name=str(e.get("name") or Path(e["recording"]).stem))
+        for f in ("recording", "events", "gains", "robot"):
+            if r.get(f) is None:
+                continue
+            if f == "robot" and r[f] in ("ur10", "ur10e"):
+                continue
+            q = _resolve(base, r[f])
+            if not q.exists():
+                hint = ("set URHRC_DATA to the folder that holds it" if "${data}" in str(e[f])
+                        else "check the path (relative to the recordings file)")
+                raise GateError(f"{where} ({r['name']}): {f} '{q}' not found; fix: {hint}")
+            r[f] = str(q)
+        out.append(r)
+    return {**doc, "recordings": out, "path": str(p)}
+
+
+def run_one(entry: dict, gains: dict | None = None, override: str | None = None) -> dict:
+    """``urhrc detect``'s metrics of one entry (with ``gains`` / ``override`` instead of its own gains)."""
+    from .. import io
+    from ..io.events import read_events
+    from ..io.gains import load as load_gains
+    from ..tune.regress import resolve_gains
+    from . import core, score
+    g = load_gains(entry["gains"]) if gains is None else gains
+    if override:
+        g = resolve_gains({}, g, override)
+    robot, gsplit, extra = core.resolve(entry["robot"], g)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = io.load(entry["recording"])
+    rate = core.recording_rate(ds.t, None, name=f"'{entry['recording']}'")
+    res = core.run_detection(robot, gsplit, rate, core.dataset_arrays(ds), extra)
+    evs = read_events(entry["events"]) if entry.get("events") else []
+    m = score.score_events(ds.t, res["contact"], res["link"], evs)
+    d = [x for x in m["delays_s"] if x is not None]
+    out = {"false_alarm_time": float(m["false_alarm_fraction"]), "false_episodes": float(m["false_episodes"]),
+           "contact_fraction": float(m["contact_fraction"])}
+    if evs:
+        out.update(detection_rate=float(m["detection_rate"]),
+                   delay_median_ms=float(np.median(d) * 1e3) if d else None,
+                   delay_max_ms=float(np.max(d) * 1e3) if d else None)
+    return out
+
+
+def compare(doc: dict, results: list[dict]) -> list[dict]:
+    """Rows ``{"recording", "metric", "baseline", "now", "tolerance", "verdict"}`` of every gated metric."""
+    from ..tune.regress import verdict
+    tol = {**DEFAULT_TOLERANCE, **(doc.get("tolerance") or {})}
+    rows = []
+    for e, m in zip(doc["recordings"], results):
+        old = e.get("metrics") or {}
+        for k in GATED:
+            if k not in m and k not in old:
+                continue
+            o = float("nan") if old.get(k) is None else float(old[k])
+            n = float("nan") if m.get(k) is None else float(m[k])
+            rows.append({"recording": e["name"], "metric": k, "baseline": old.get(k), "now": m.get(k),
+                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k]))})
+    return rows
+
+
+def format_rows(rows: list[dict]) -> str:
+    """The plain-text table of :func:`compare` (recording, metric, baseline, now, tolerance, verdict)."""
+    def num(k, v):
+        if v is None or not np.isfinite(v):
+            return "-"
+        if k == "false_alarm_time":
+            return f"{100 * v:.2f} %"
+        if k.startswith("delay"):
+            return f"{v:.0f} ms"
+        return f"{v:.3g}"
+    head = ("recording", "metric", "baseline", "now", "tolerance", "verdict")
+    body = [(r["recording"], r["metric"], num(r["metric"], r["baseline"]), num(r["metric"], r["now"]),
+             num(r["metric"], r["tolerance"]), r["verdict"].upper() if r["verdict"] in ("worse", "better") else r["verdict"])
+            for r in rows]
+    w = [max(len(str(x[i])) for x in [head] + body) for i in range(6)]
+    return "\n".join("  ".join([str(x[0]).ljust(w[0]), str(x[1]).ljust(w[1])] + [str(v).rjust(w[i + 2])
+                                                                                  for i, v in enumerate(x[2:])])
+                     for x in [head] + body)
+
+
+def write(doc: dict, results: list[dict]) -> None:
+    """Store ``results`` as the entries' metrics in ``doc['path']`` (paths as they were written)."""
+    p = Path(doc["path"])
+    raw = json.loads(p.read_text())
+    for e, m in zip(raw["recordings"], results):
+        e["metrics"] = {k: (None if v is None else round(float(v), 6)) for k, v in m.items()}
+    p.write_text(json.dumps(raw, indent=1) + "\n")
