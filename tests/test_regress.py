@@ -54,13 +54,14 @@ def test_compare_table_lists_every_gated_metric():
     assert txt.splitlines()[0].split() == ["metric", "baseline", "now", "tolerance", "verdict"]
     assert "WORSE" in txt and "BETTER" in txt
     # false-alarm time (a fraction, no grace): gated once the baseline has it
-    rows = {r["metric"]: r for r in rg.compare_table(dict(base, false_alarm_time=0.09), dict(base, false_alarm_time=0.07))}
-    assert rows["false_alarm_time"]["verdict"] == "worse"           # +0.02 > 0.005
-    rows = {r["metric"]: r for r in rg.compare_table(dict(base, false_alarm_time=0.073), dict(base, false_alarm_time=0.07))}
-    assert rows["false_alarm_time"]["verdict"] == "ok"
-    rows = {r["metric"]: r for r in rg.compare_table(dict(base, false_alarm_time=0.5), base)}
-    assert rows["false_alarm_time"]["verdict"] == "not gated"       # an older baseline without it
-    assert "%" in rg.format_table(rg.compare_table(dict(base, false_alarm_time=0.09), dict(base, false_alarm_time=0.07)))
+    def fat(now, old):
+        old_m = base if old is None else dict(base, false_alarm_time=old)
+        rows = rg.compare_table(dict(base, false_alarm_time=now), old_m)
+        return {r["metric"]: r for r in rows}["false_alarm_time"], rows
+    assert fat(0.09, 0.07)[0]["verdict"] == "worse"                 # +0.02 > 0.005
+    assert fat(0.073, 0.07)[0]["verdict"] == "ok"
+    assert fat(0.5, None)[0]["verdict"] == "not gated"              # an older baseline without it
+    assert "%" in rg.format_table(fat(0.09, 0.07)[1])
 
 
 def test_packaged_baseline_can_fail_on_every_overall_metric(tmp_path, monkeypatch):

@@ -55,7 +55,8 @@ def load(path) -> dict:
     try:
         doc = json.loads(p.read_text())
     except FileNotFoundError:
-        raise GateError(f"--recordings '{p}': no such file; fix: give the file (e.g. data/regress/recordings.json)") from None
+        raise GateError(f"--recordings '{p}': no such file; fix: give the file "
+                        "(e.g. data/regress/recordings.json)") from None
     except (OSError, ValueError) as exc:
         raise GateError(f"--recordings '{p}' is not JSON ({type(exc).__name__}); fix: pass a file of format "
                         f"'{FORMAT}'") from None
@@ -140,9 +141,10 @@ def format_rows(rows: list[dict]) -> str:
             return f"{v:.0f} ms"
         return f"{v:.3g}"
     head = ("recording", "metric", "baseline", "now", "tolerance", "verdict")
+    def word(v):
+        return v.upper() if v in ("worse", "better") else v
     body = [(r["recording"], r["metric"], num(r["metric"], r["baseline"]), num(r["metric"], r["now"]),
-             num(r["metric"], r["tolerance"]), r["verdict"].upper() if r["verdict"] in ("worse", "better") else r["verdict"])
-            for r in rows]
+             num(r["metric"], r["tolerance"]), word(r["verdict"])) for r in rows]
     w = [max(len(str(x[i])) for x in [head] + body) for i in range(6)]
     return "\n".join("  ".join([str(x[0]).ljust(w[0]), str(x[1]).ljust(w[1])] + [str(v).rjust(w[i + 2])
                                                                                   for i, v in enumerate(x[2:])])
