@@ -499,16 +499,7 @@ def _stateful_torque(robot, x: EffectInput, st, dt):
 
 def _stateless_torque(robot, x: EffectInput):
     """Joint torque (n,) [N m] of the robot's memoryless torque kinds."""
-    out = jnp.zeros_like(x.qd)
-    for _, e in _acting(robot, "torque"):
-        t = e.type
-        if t.stateful:
-            continue
-        if t.coupled:
-            out = out + t.fn(e.params, x)
-        else:
-            out = out.at[e.joint].add(t.fn(e.params, _joint_input(x, e.joint)))
-    return out
+    return effect_torque([e for _, e in _acting(robot, "torque") if not e.type.stateful], x)
 
 
 def torque(robot, x: EffectInput, state=None, dt=None):
