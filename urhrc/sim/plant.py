@@ -6,21 +6,31 @@ Physics (both backends, one physics step of length ``h``):
   ``truth.loaded_robot()`` (``truth.robot`` with ``truth.tool`` merged into its payload: the
   tool loads the joints), no collisions.
 * Joint servo (the UR's own controller under ``speedj``: the velocity command is integrated
-  into a position reference and tracked by a position+velocity cascade), from the *true*
-  robot, per physics step of length ``h``::
+  into a position reference and tracked by a position+velocity cascade with optional integral
+  action), from the *true* robot, per physics step of length ``h``::
 
-      q_ref   = q + clip(q_ref_prev + h v_ref - q, +-servo_windup)
-      tau_m   = clip(servo_ff (M a_ref + C qd + g + tau_f)
-                     + M (w^2 (q_ref - q) + 2 w (v_ref - qd)), +-tau_max)
+      e       = clip(q_ref_prev + h v_ref - q, +-servo_windup)        (6,) [rad]
+      q_ref   = q + e
+      z       = clip(z_prev + h ki e, +-servo_windup)                   (6,) [rad]
+      tau_m   = clip(servo_ff (M a_ref + C qd + g + servo_ff_friction tau_f)
+                     + M (w^2 (e + z) + 2 w (v_ref - qd)), +-tau_max)   (6,) [N m]
 
   ``w = truth.servo_gain`` (natural frequency per joint [rad/s], critically damped; M is
-  MuJoCo's joint-space inertia incl. armature, so each joint's error obeys
+  MuJoCo's joint-space inertia incl. armature), ``ki = truth.servo_ki`` (6,) [1/s] and ``z``
+  the integral state ``ki int e dt`` [rad] (an equivalent position offset; 0 at the start).
+  With ``ki = 0`` (default) ``z`` stays 0 and each joint's error obeys
   ``e'' + 2 w e' + w^2 e = M^-1 tau_ext`` when nothing saturates: a held pose deflects by
-  ``(w^2 M)^-1 tau_ext``). ``v_ref`` ramps linearly from the previous velocity command to
+  ``(w^2 M)^-1 tau_ext``. With ``ki > 0`` (stable for ``ki < 2 w``) it obeys
+  ``e''' + 2 w e'' + w^2 e' + ki w^2 e = M^-1 d/dt tau_ext``: a constant load leaves no
+  steady-state error, the integral holds it (``M w^2 z -> -tau_ext`` while
+  ``|z| < servo_windup``). ``servo_ff_friction`` (0..1, default 1) is the fraction of the
+  eq. (23) friction ``tau_f`` the servo knows and feeds forward; the rest (and all of the
+  effects' torques) is left to the feedback. ``v_ref`` ramps linearly from the previous velocity command to
   the new one over the control period and ``a_ref`` is that ramp's slope; ``q_ref`` starts
   at ``q`` (at :meth:`Plant.c_reset` / rollout start) and integrates ``v_ref`` consistently
-  with the semi-implicit integrator (perfect tracking keeps ``q = q_ref`` exactly). The clamp
-  is the anti-windup: a blocked or saturated joint never stores more than ``servo_windup``.
+  with the semi-implicit integrator (perfect tracking keeps ``q = q_ref`` exactly). The clamps
+  are the anti-windup: a blocked or saturated joint never stores more than ``servo_windup``
+  in either. ``(q_ref, z)`` is the servo's state (:class:`ServoRef`), carried by both backends.
   The command takes effect one physics step after the controller sees the measurement (the
   step that starts at the measured state still runs on the previous ramp), so a measurement
   is an exact snapshot: its q, qd and current belong to the same instant.
@@ -111,6 +121,25 @@ class TrueState(NamedTuple):
     current: Any
 
 
+class ServoRef(NamedTuple):
+    """The joint servo's state between physics steps (single robot; leading axes added by batching).
+
+    Attributes:
+      q_ref: (6,) clamped position reference of the last step [rad];
+      z: (6,) integral state ``ki int (q_ref - q) dt``, clamped [rad] (0 when ``servo_ki = 0``).
+    """
+
+    q_ref: Any
+    z: Any
+
+
+def servo_ref0(q_ref):
+    """The servo's state before the first step (single or batched): reference ``q_ref`` (6,) [rad]
+    (``q0 - h qd0``, so that the first step's reference is ``q0``), integral 0."""
+    q_ref = jnp.asarray(q_ref)
+    return ServoRef(q_ref=q_ref, z=jnp.zeros_like(q_ref))
+
+
 class Kin(NamedTuple):
     """MuJoCo kinematics the applied forces need (single robot)."""
 
@@ -145,13 +174,14 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
       q, qd: (6,) state at the step's start; M (6, 6), bias (6,): MuJoCo's inertia and
         ``C qd + g`` there; qacc_prev: (6,) acceleration of the previous step (for effects);
       t: time [s]; v_ref, a_ref: (6,) velocity reference of this step and its slope;
-      q_ref_prev: (6,) position reference of the previous step; h: physics step [s].
+      q_ref_prev: :class:`ServoRef` of the previous step (or a bare (6,) position reference
+        [rad]: integral state 0); h: physics step [s].
       state: the effects' state before this step (:func:`effect_init`; needed when the true
         robot has stateful effects, ignored otherwise); state_dt: () time since the instant
         the state belongs to [s] (``h`` between steps, 0 at the first step; default ``h``).
 
-    Returns ``(tau_motor, qfrc_applied, current_true, tau_f, tau_eff, q_ref, state)`` (``q_ref``:
-    the clamped position reference of this step, to pass as ``q_ref_prev`` to the next;
+    Returns ``(tau_motor, qfrc_applied, current_true, tau_f, tau_eff, ref, state)`` (``ref``: the
+    :class:`ServoRef` of this step (clamped reference, integral), to pass as ``q_ref_prev`` to the next;
     ``state``: the effects' state after this step).
     """
     r = truth.robot
@@ -163,14 +193,19 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
     if fx.has_state(r) and state is None:
         raise ValueError("servo: truth.robot has stateful effects; pass state= (urhrc.sim.plant.effect_init)")
     tau_eff, state = fx.torque(r, x, state if fx.has_state(r) else None, sdt)
-    ff = jnp.asarray(truth.servo_ff, dt) * (M @ a_ref + bias + tau_f)
+    if not isinstance(q_ref_prev, ServoRef):
+        q_ref_prev = ServoRef(q_ref=q_ref_prev, z=jnp.zeros_like(q))
+    cf = jnp.asarray(truth.servo_ff_friction, dt)     # (the where keeps the default's arithmetic to the bit)
+    ff = jnp.asarray(truth.servo_ff, dt) * (M @ a_ref + bias + jnp.where(cf == 1.0, tau_f, cf * tau_f))
     w = jnp.asarray(truth.servo_gain, dt)
     lim = jnp.asarray(truth.servo_windup, dt)
-    e = jnp.clip(q_ref_prev + jnp.asarray(h, dt) * v_ref - q, -lim, lim)
-    fb = M @ (w * w * e + 2.0 * w * (v_ref - qd))
+    hh = jnp.asarray(h, dt)
+    e = jnp.clip(q_ref_prev.q_ref + hh * v_ref - q, -lim, lim)
+    z = jnp.clip(q_ref_prev.z + hh * jnp.asarray(truth.servo_ki, dt) * e, -lim, lim)   # integral action
+    fb = M @ (w * w * (e + z) + 2.0 * w * (v_ref - qd))
     tmax = jnp.asarray(r.tau_max, dt)
     tau_m = jnp.clip(ff + fb, -tmax, tmax)
-    return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, q + e, state
+    return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ServoRef(q_ref=q + e, z=z), state
 
 
 def applied_wrenches(load: Load, kin: Kin):

@@ -15,9 +15,10 @@ Backends:
 * ``"mujoco"``: MuJoCo C ``MjData`` per scenario stepped from python (``mj_step1`` /
   ``mj_step2``), the controller and servo jitted and vmapped over the batch; default on CPU.
 
-Both use the same servo/sensor/label code and agree to rounding (float64). The state of the
-true robot's stateful effects (friction with memory, backlash) is part of the plant's state in
-both: the MJX scan carries it, the C backend keeps it beside each ``MjData``.
+Both use the same servo/sensor/label code and agree to rounding (float64). The servo's state
+(:class:`~urhrc.sim.plant.ServoRef`: position reference and integral) and the state of the
+true robot's stateful effects (friction with memory, backlash) are part of the plant's state in
+both: the MJX scan carries them, the C backend keeps them beside each ``MjData``.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from ..hrc.types import Measurement
 from .plant import (Kin, Labels, Plant, TrueState, applied_wrenches, effect_init, effect_input, labels_and_wrench,
-                    measure, servo)
+                    measure, servo, servo_ref0)
 from .scenarios import Load, Scenario, load_at, reference
 
 
@@ -208,7 +209,7 @@ def _mjx_runner(plant: Plant, controller, T: int, dec: int, dt: float):
                            tau_effects=tau_eff, current=i_true)
             return (d, cs, cmd, new_slope, d.qacc, qref, fxs, t_fx), (meas, cmd, info, lab, st)
 
-        qref0 = (q0 - dt * qd0).astype(dtype)         # the first step's reference is q0
+        qref0 = servo_ref0((q0 - dt * qd0).astype(dtype))   # servo state: the first step's reference is q0
         carry0 = (d, cs, qd0.astype(dtype), z, z, qref0, fx0, d.time)
         _, out = jax.lax.scan(tick, carry0, jnp.arange(T))
         return out
@@ -315,7 +316,7 @@ class _CSim:
         self.cmd_prev = np.asarray(qd0, np.dtype(self.dtype))     # host arrays: the command arithmetic
         self.slope = np.zeros((self.B, 6), np.dtype(self.dtype))   # below is cheaper in numpy
         self.qacc_prev = np.zeros((self.B, 6))
-        self.q_ref = jnp.asarray(q0 - self.dt * qd0, self.dtype)    # the first step's reference is q0
+        self.q_ref = servo_ref0(jnp.asarray(q0 - self.dt * qd0, self.dtype))    # the first step's reference is q0
         self.q0, self.qd0 = q0, qd0
 
     def _measure(self):
@@ -423,7 +424,8 @@ def _c_fns(plant: Plant, load_fn, single: bool = False):
 
     def sub(truth, src, t, q, qd, M, bias, kin, v, a, qacc_prev, qref, fxs, fdt, h):
         dt = jnp.zeros(()).dtype
-        q, qd, M, bias, v, a, qacc_prev, qref = (jnp.asarray(x, dt) for x in (q, qd, M, bias, v, a, qacc_prev, qref))
+        q, qd, M, bias, v, a, qacc_prev = (jnp.asarray(x, dt) for x in (q, qd, M, bias, v, a, qacc_prev))
+        qref = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), qref)
         kin = Kin(*(jnp.asarray(x, dt) for x in kin))
         tau, qfrc, *_, qref, fxs = servo(truth, q, qd, M, bias, qacc_prev, t, v, a, qref, h, fxs, fdt)
         return tau, qfrc, applied_wrenches(load_fn(src, t), kin), qref, fxs
@@ -526,8 +528,8 @@ def _measure_tick(truth, load_fn, src, key, k, t, q, qd, M, bias, v, a, qacc_pre
     Returns ``(Measurement, Labels, TrueState, tau, qfrc, qref, load, fxs)`` (``fxs`` after the step).
     """
     dt = jnp.zeros(()).dtype
-    q, qd, M, bias, v, a, qacc_prev, t, qref, fdt = (jnp.asarray(x, dt)
-                                                     for x in (q, qd, M, bias, v, a, qacc_prev, t, qref, fdt))
+    q, qd, M, bias, v, a, qacc_prev, t, fdt = (jnp.asarray(x, dt) for x in (q, qd, M, bias, v, a, qacc_prev, t, fdt))
+    qref = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), qref)
     tau, qfrc, i_true, tau_f, tau_eff, qref, fxs = servo(truth, q, qd, M, bias, qacc_prev, t, v, a, qref, h, fxs, fdt)
     load = load_fn(src, t)
     x = effect_input(truth, q, qd, M, bias, qacc_prev, t)

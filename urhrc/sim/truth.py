@@ -71,7 +71,13 @@ class Truth:
       servo_gain: (6,) natural frequency ``w`` [rad/s] of the UR's joint position/velocity
         cascade (critically damped: ``kp = w^2``, ``kv = 2 w``; see :func:`urhrc.sim.plant.servo`).
       servo_ff: feed-forward of the servo's model-based torque, 0..1.
-      servo_windup: () anti-windup bound [rad] on the servo's position error ``q_ref - q``.
+      servo_windup: () anti-windup bound [rad] on the servo's position error ``q_ref - q`` and on
+        its integral state.
+      servo_ki: (6,) integral gain [1/s] of the servo's position loop (0: none, a PD cascade; see
+        :func:`urhrc.sim.plant.servo`). Stable for ``0 <= ki < 2 w``.
+      servo_ff_friction: () fraction 0..1 of the eq. (23) friction ``tau_f`` the servo feeds forward
+        (1: the servo knows the true friction; 0: it knows none and its feedback holds it). The
+        effects' torques (friction with memory, ...) are never fed forward.
     """
 
     robot: Robot
@@ -80,6 +86,8 @@ class Truth:
     servo_gain: Any = dataclasses.field(default_factory=lambda: SERVO_W.copy())
     servo_ff: Any = dataclasses.field(default_factory=lambda: np.asarray(1.0))
     servo_windup: Any = dataclasses.field(default_factory=lambda: np.asarray(0.05))
+    servo_ki: Any = dataclasses.field(default_factory=lambda: np.zeros(6))
+    servo_ff_friction: Any = dataclasses.field(default_factory=lambda: np.asarray(1.0))
 
     def loaded_robot(self) -> Robot:
         """``robot`` with ``tool`` merged into its payload: the rigid body the plant simulates.
