@@ -108,6 +108,7 @@ CASES = [
     ("tune", "weight unknown term", ["--weight", "fals=40", "--out", "{OUT}/g.json"], ()),
     ("tune", "weight negative", ["--weight", "false=-1", "--out", "{OUT}/g.json"], ()),
     ("tune", "grace negative", ["--grace", "-0.1", "--out", "{OUT}/g.json"], ()),
+    ("tune", "missing check file", ["--check", "{missing_json}", "--out", "{OUT}/g.json"], ()),
     # --- sweep
     ("sweep", "wrong robot", ["--robot", "ur10ee", "--out", "{OUT}"], ()),
     ("sweep", "scenarios negative", ["--scenarios", "-3", "--out", "{OUT}"], ()),

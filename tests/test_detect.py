@@ -372,6 +372,15 @@ def test_regress_recordings_gate(tmp_path, robot, capsys):
     bad = gate.compare(doc, [gate.run_one(e, override="th_scale=10") for e in doc["recordings"]])
     verdicts = {(row["recording"], row["metric"]): row["verdict"] for row in bad}
     assert verdicts[("push", "detection_rate")] == "worse"
+    # urhrc tune --check: bars for new gains on the same recordings (each entry's model kept)
+    from urhrc.tune.regress import resolve_gains
+    g = io.gains.load(GAINS)
+    res, failed = gate.check(doc, g)
+    assert failed == [] and res[0]["detection_rate"] == 1.0 and res[1]["false_alarm_time"] == 0.0
+    res, failed = gate.check(doc, resolve_gains({}, g, "th_scale=10"))
+    assert failed == ["push: detection rate 0.00 < 1"], failed
+    res, failed = gate.check(doc, g, max_false=0.0)            # the planted push's release is flagged
+    assert [f.split(":")[0] for f in failed] == (["push"] if res[0]["false_alarm_time"] > 0 else [])
     # a missing input is a one-line error naming it, before any work
     spec["recordings"][1]["recording"] = "${data}/nowhere.csv"
     f.write_text(json.dumps(spec))

@@ -158,3 +158,23 @@ def write(doc: dict, results: list[dict]) -> None:
     for e, m in zip(raw["recordings"], results):
         e["metrics"] = {k: (None if v is None else round(float(v), 6)) for k, v in m.items()}
     p.write_text(json.dumps(raw, indent=1) + "\n")
+
+
+def check(doc: dict, gains: dict, max_false: float = 0.02, min_detection: float = 1.0) -> tuple[list, list]:
+    """Bars for new ``gains`` on the recordings of ``doc`` (``urhrc tune --check``): each entry run
+    with ``gains`` instead of its own (its model kept).
+
+    Returns:
+      ``(per-recording metrics, failures)``: failures are one-line strings, a labelled recording
+      whose detection rate is below ``min_detection`` or any recording whose false-alarm time is
+      above ``max_false``.
+    """
+    results, bad = [], []
+    for e in doc["recordings"]:
+        m = run_one(e, gains)
+        results.append({"recording": e["name"], **m})
+        if m.get("detection_rate") is not None and m["detection_rate"] < min_detection:
+            bad.append(f"{e['name']}: detection rate {m['detection_rate']:.2f} < {min_detection:g}")
+        if m["false_alarm_time"] > max_false:
+            bad.append(f"{e['name']}: false-alarm time {100 * m['false_alarm_time']:.1f} % > {100 * max_false:g} %")
+    return results, bad

@@ -147,6 +147,13 @@ def main_tune(argv=None) -> int:
     p.add_argument("--grace", type=positive(float, zero=True), default=0.5,
                    help="[s] after a contact ends during which a flag is not penalised as a false alarm (0: every "
                         "flag outside a contact is, as urhrc detect scores a labelled recording)")
+    p.add_argument("--check", default=None, metavar="RECORDINGS.json",
+                   help="after tuning, run the tuned gains on these recordings (the urhrc regress --recordings "
+                        "format, e.g. data/regress/recordings.json) through urhrc detect; exit 1 when a bar is missed")
+    p.add_argument("--max-false", type=positive(float, zero=True), default=0.02,
+                   help="--check: the largest false-alarm time allowed per recording (fraction)")
+    p.add_argument("--min-detection", type=positive(float, zero=True), default=1.0,
+                   help="--check: the smallest detection rate allowed per labelled recording")
     p.add_argument("--shard", action="store_true", help="shard the replay batch over all devices")
     p.add_argument("--out", default="gains.json")
     p.add_argument("--table", default=None, help="also write the comparison table (Markdown) here")
@@ -154,6 +161,9 @@ def main_tune(argv=None) -> int:
     try:
         _precheck(a)
         a.weights = _weights(a.weight)
+        if a.check:
+            from ..detect import gate
+            a.check_doc = gate.load(a.check)
     except ValueError as exc:
         print(f"urhrc tune: error: {exc}", file=sys.stderr)
         return 2
@@ -209,6 +219,14 @@ def _tune(a, rep) -> int:
                                                "tune_wall_s": t_tune, "loss_first": hist["loss"][0],
                                                "loss_last": hist["loss"][-1]})
     gains.update(_detector_extras(a))
+    bad = []
+    if a.check:
+        from ..detect import gate
+        with rep.stage(f"checking the tuned gains on the {len(a.check_doc['recordings'])} recording(s) of {a.check}"):
+            with jax.enable_x64(True):                       # as urhrc detect runs them
+                checked, bad = gate.check(a.check_doc, gains, a.max_false, a.min_detection)
+        gains["metrics"]["check"] = {"file": a.check, "max_false": a.max_false, "min_detection": a.min_detection,
+                                     "recordings": checked, "failed": bad}
     save_gains(a.out, gains)
     cols = {"paper (G=3.6, K_r=0.16, r_th=10)": m_paper, "tuned": m_tuned}
     tab = table(cols)                                     # Markdown, for --table
@@ -222,6 +240,19 @@ def _tune(a, rep) -> int:
             f.write(f"Held-out set: {n_held} scenarios (seed {a.seed + 1000}) x {a.duration:g} s at {a.rate:g} Hz; "
                     f"tuned on {a.scenarios} (seed {a.seed}), {a.iters} iterations; model {prob.robot_id}.\n\n")
             f.write(tab + "\n\n" + gl + "\n")
+    if a.check:
+        print(f"\ntuned gains on the recordings of {a.check} (urhrc detect):")
+        for r in gains["metrics"]["check"]["recordings"]:
+            det = "" if r.get("detection_rate") is None else (f"detected {r['detection_rate']:.2f}, delay median "
+                                                              f"{r['delay_median_ms'] or float('nan'):.0f} ms, ")
+            print(f"  {r['recording']}: {det}false-alarm time {100 * r['false_alarm_time']:.2f} %, "
+                  f"{r['false_episodes']:.0f} false episode(s)")
+        for line in bad:
+            print(f"urhrc tune: WARNING: bar missed on a real recording: {line}", file=sys.stderr)
+        if bad:
+            print(f"urhrc tune: the gains were written to {a.out}, but they miss {len(bad)} bar(s) of --check; "
+                  "exit 1", file=sys.stderr)
+            return 1
     return 0
 
 
