@@ -20,6 +20,12 @@ only), ``delay_median_ms``, ``delay_max_ms``, ``false_alarm_time`` (the fraction
 outside every event that is flagged) and ``false_episodes`` (episodes that overlap no event),
 each with an absolute tolerance in its unit. A recording that is missing is an input error
 (exit 2), never a silent pass.
+
+The same file serves ``urhrc tune --check``: :func:`check` runs new gains on its recordings
+(each entry's model kept) against fixed bars instead of stored metrics.
+
+This module reads the recordings, events, models and gains it names (the I/O of the command
+layer, as :mod:`urhrc.detect.cli` does); the detection itself is :mod:`urhrc.detect.core`'s.
 """
 from __future__ import annotations
 
