@@ -19,6 +19,7 @@ if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -26,6 +27,15 @@ jax.config.update("jax_enable_x64", True)
 NO_CACHE_ENV = {**{k: v for k, v in os.environ.items()
                    if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")},
                 "URHRC_NO_CACHE": "1"}       # nor the urhrc command's own cache (urhrc.cli.compilation_cache_dir)
+
+
+@pytest.fixture(scope="module")
+def x64():
+    """float64 JAX for a module (``pytestmark = pytest.mark.usefixtures("x64")``), restored after it."""
+    old = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    yield
+    jax.config.update("jax_enable_x64", old)
 
 
 def pytest_unconfigure(config):

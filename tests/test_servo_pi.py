@@ -27,12 +27,7 @@ OLD_DEFLECTION = np.array([1.2292590623930177e-04, -9.0540793504789718e-05, -1.5
                            -1.5713142666440305e-04, 4.6079406527610445e-04, 7.3535314376593774e-07])
 
 
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    old = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", old)
+pytestmark = pytest.mark.usefixtures("x64")       # float64 for the module (tests/conftest.py)
 
 
 def hold(truth, T, h=0.002):

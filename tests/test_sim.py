@@ -20,12 +20,7 @@ from urhrc.sim.plant import Kin, applied_wrenches
 from urhrc.sim.scenarios import PAPER_SINE_OFFSET, capsule_table, load_at
 
 
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    old = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", old)
+pytestmark = pytest.mark.usefixtures("x64")       # float64 for the module (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
