@@ -147,6 +147,12 @@ def main_tune(argv=None) -> int:
     p.add_argument("--grace", type=positive(float, zero=True), default=0.5,
                    help="[s] after a contact ends during which a flag is not penalised as a false alarm (0: every "
                         "flag outside a contact is, as urhrc detect scores a labelled recording)")
+    p.add_argument("--real", default=None, metavar="RECORDINGS.json",
+                   help="also replay the contact-free recordings of this file (the urhrc regress --recordings format; "
+                        "labelled entries are skipped), with pushes planted into those at rest (urhrc.tune.realdata)")
+    p.add_argument("--real-weight", type=positive(float, zero=True), default=1.0, help="--real: weight of its loss")
+    p.add_argument("--real-pushes", type=positive(int, zero=True), default=3,
+                   help="--real: pushes planted per recording at rest")
     p.add_argument("--check", default=None, metavar="RECORDINGS.json",
                    help="after tuning, run the tuned gains on these recordings (the urhrc regress --recordings "
                         "format, e.g. data/regress/recordings.json) through urhrc detect; exit 1 when a bar is missed")
@@ -161,9 +167,10 @@ def main_tune(argv=None) -> int:
     try:
         _precheck(a)
         a.weights = _weights(a.weight)
-        if a.check:
+        if a.check or a.real:
             from ..detect import gate
-            a.check_doc = gate.load(a.check)
+            a.check_doc = gate.load(a.check) if a.check else None
+            a.real_doc = gate.load(a.real) if a.real else None
     except ValueError as exc:
         print(f"urhrc tune: error: {exc}", file=sys.stderr)
         return 2
@@ -205,16 +212,30 @@ def _tune(a, rep) -> int:
             rep.say(f"iteration {it + 1}/{a.iters}: loss {loss:.4g}, {el:.0f} s, "
                     f"eta {el / (it + 1) * (a.iters - it - 1):.0f} s")
             last[0] = now
+    real = None
+    if a.real:
+        from .realdata import real_data
+        try:
+            with rep.stage(f"reading the real recordings of {a.real} (pushes planted into those at rest)"):
+                real = real_data(a.real_doc, prob, a.rate, pushes=a.real_pushes, seed=a.seed, grace=a.grace,
+                                 detector=_detector_extras(a))
+        except ValueError as exc:
+            print(f"urhrc tune: error: {exc}", file=sys.stderr)
+            return 2
+        rep.say(f"real rows: {', '.join(real.names)}; {real.n_pushes} planted pushes")
     with rep.stage(f"tuning, {a.iters} iterations (the first one compiles the rollout and its gradient)", done=False):
         gains, hist = tune(prob, train, iters=a.iters, lr=a.lr, resync=a.resync, batch=a.batch, backend=a.backend,
-                           mesh=mesh, progress=False, callback=on_iter, grace=a.grace, weights=a.weights)
+                           mesh=mesh, progress=False, callback=on_iter, grace=a.grace, weights=a.weights,
+                           real=real, real_weight=a.real_weight)
     t_tune = time.perf_counter() - t0
     with rep.stage(f"evaluating the paper's gains on {n_held} held-out scenarios"):
         m_paper = evaluate(prob, held, paper_gains(), backend=a.backend, grace=a.grace)
     with rep.stage(f"evaluating the tuned gains on {n_held} held-out scenarios"):
         m_tuned = evaluate(prob, held, gains, backend=a.backend, grace=a.grace)
     gains.update(seed=a.seed, scenario_set={**_set_meta(a, a.seed, a.scenarios), "held_out_seed": a.seed + 1000,
-                                            "held_out_n": n_held, "grace": a.grace, "weights": a.weights},
+                                            "held_out_n": n_held, "grace": a.grace, "weights": a.weights,
+                                            "real": a.real, "real_weight": a.real_weight if a.real else None,
+                                            "real_pushes": a.real_pushes if a.real else None},
                  robot=prob.robot_id, metrics={"held_out_tuned": jsonable(m_tuned), "held_out_paper": jsonable(m_paper),
                                                "tune_wall_s": t_tune, "loss_first": hist["loss"][0],
                                                "loss_last": hist["loss"][-1]})

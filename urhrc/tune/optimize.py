@@ -120,7 +120,8 @@ def take_rows(tree, idx):
 
 def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, batch: int | None = None,
          base: dict | None = None, weights=None, seed: int = 0, backend: str | None = None,
-         mesh=None, progress: bool = True, callback: Callable | None = None, grace: float = 0.5):
+         mesh=None, progress: bool = True, callback: Callable | None = None, grace: float = 0.5,
+         real=None, real_weight: float = 1.0):
     """Tune the gains on the scenario set ``scen``.
 
     Args:
@@ -137,6 +138,8 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
       grace: [s] after a contact's end during which the flag is not penalised as a false alarm
         (:func:`urhrc.tune.objective.tick_weights`; 0: every flagged tick outside a contact is, as
         ``urhrc detect`` scores a real recording).
+      real: :class:`urhrc.tune.realdata.RealData` (real recordings in the replay, fixed) or None;
+        its loss (:func:`urhrc.tune.realdata.real_loss`) times ``real_weight`` is added.
 
     Returns:
       ``(gains dict, history dict)`` (history: ``loss`` per iteration, ``rollout_s``,
@@ -150,6 +153,10 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
     vg = value_and_grad_cached(prob, base, weights, mesh)
     rng = np.random.default_rng(seed)
     hist = {"loss": [], "rollout_s": 0.0, "replay_s": 0.0, "compile_s": None, "n_rollouts": 0}
+    if real is not None:
+        from .realdata import real_loss
+        vg_real = jax.jit(jax.value_and_grad(real_loss(prob, base, real, weights)))
+        hist["real_loss"] = []
     data = None
     B = scen.n
     with Progress(iters, "tune", enabled=progress) as bar:
@@ -170,6 +177,11 @@ def tune(prob, scen, *, iters: int = 100, lr: float = 0.05, resync: int = 10, ba
                     d = sharding.shard_batch(d, mesh)
             t0 = time.perf_counter()
             val, g = vg(theta, d)
+            if real is not None:
+                vr, gr = vg_real(theta, real.data)
+                hist["real_loss"].append(float(vr))
+                val = val + real_weight * vr
+                g = jax.tree_util.tree_map(lambda a, b: a + real_weight * b, g, gr)
             val = float(val)
             dt_ = time.perf_counter() - t0
             if hist["compile_s"] is None:
