@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import warnings
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -20,38 +19,12 @@ from urhrc.detect.synthetic import contact_torque, plant_push
 from urhrc.hrc.detection import check_detection_gains, detection_init, detection_params, detection_update
 from urhrc.io.events import read_events
 
-ROOT = Path(__file__).resolve().parent.parent
-MODEL = ROOT / "data" / "models" / "ur10e_full"
-GAINS = ROOT / "data" / "gains" / "ur10e_rest.json"
-LABELS = ROOT / "data" / "labels" / "push_pose_1.events.csv"
-PUSH = Path(str(io.ur10e_real_dir())) / "collision" / "ur-20_01_22-push_pose_1.csv"
-Q0 = np.array([-0.2793, -1.9458, -1.6659, -1.5276, 0.9891, 0.3912])    # the pose of push_pose_1
-RATE = 100.0
-
-
-def _gains_file():
-    g = json.loads(GAINS.read_text())
-    return {k: v for k, v in g.items() if not k.startswith("_")}
+from detect_harness import GAINS, LABELS, MODEL, PUSH, Q0, RATE, _gains_file, at_rest, detect, real_model
 
 
 @pytest.fixture(scope="module")
 def robot():
-    return core.resolve(str(MODEL), {})[0]
-
-
-def at_rest(robot, N=1500, q0=Q0, noise=0.03, seed=0):
-    """A model-made recording at rest: i = (g(q) + tau_f(0)) / K + white noise [A] (real: 0.02-0.1 A)."""
-    from urhrc.model.dynamics import friction_torque, gravity
-    tau = np.asarray(gravity(robot, jnp.asarray(q0))) + np.asarray(friction_torque(robot, jnp.zeros(6)))
-    rng = np.random.default_rng(seed)
-    cur = tau / np.asarray(robot.drive_gain) + noise * rng.standard_normal((N, 6))
-    return dict(q=np.tile(q0, (N, 1)), qd=np.zeros((N, 6)), current=cur, wrench=np.zeros((N, 6)),
-                t=np.arange(N) / RATE)
-
-
-def detect(robot, arrays, gains):
-    r, g, e = core.resolve(robot, gains)
-    return core.run_detection(r, g, RATE, arrays, e)
+    return real_model()
 
 
 # ------------------------------------------------------------------ scoring (hand-counted)
@@ -339,112 +312,3 @@ def test_rate_from_file():
         core.recording_rate(t, 125.0)
     with pytest.raises(core.DetectInputError, match="increase"):
         core.recording_rate(np.array([0.0, 0.1, 0.1]))
-
-
-# ------------------------------------------------------------------ urhrc regress --recordings
-def test_regress_recordings_gate(tmp_path, robot, capsys):
-    """The recordings gate on a planted push and a contact-free run: written, rerun ok, fails when broken."""
-    from urhrc import cli
-    from urhrc.detect import gate
-    a, ev = plant_push(at_rest(robot), robot, 5.0, 3, [-0.25, 0.0, 0.05], [0.0, 25.0, -40.0])
-    io.save(io.Dataset(t=a["t"], q=a["q"], qd=a["qd"], current=a["current"], robot="ur10e"), tmp_path / "push.npz")
-    r = at_rest(robot, seed=1)
-    io.save(io.Dataset(t=r["t"], q=r["q"], qd=r["qd"], current=r["current"], robot="ur10e"), tmp_path / "rest.npz")
-    (tmp_path / "ev.csv").write_text(f"t_start,t_end,link\n{ev['t_start']},{ev['t_end']},3\n")
-    spec = {"format": gate.FORMAT, "version": 1, "recordings": [
-        {"name": "push", "recording": "push.npz", "events": "ev.csv", "robot": str(MODEL), "gains": str(GAINS)},
-        {"name": "rest", "recording": "rest.npz", "robot": str(MODEL), "gains": str(GAINS)}]}
-    f = tmp_path / "recordings.json"
-    f.write_text(json.dumps(spec))
-    assert cli.main(["regress", "--write-baseline", "--recordings", str(f), "--quiet"]) == 0
-    stored = {e["name"]: e["metrics"] for e in json.loads(f.read_text())["recordings"]}
-    # against urhrc detect's own scorer on the same arrays (independent of the gate's plumbing)
-    res = detect(robot, a, _gains_file())
-    m = score.score_events(a["t"], res["contact"], res["link"], [ev])
-    assert stored["push"]["detection_rate"] == 1.0 == m["detection_rate"]
-    assert stored["push"]["delay_median_ms"] == pytest.approx(m["delays_s"][0] * 1e3, abs=1e-3)
-    assert 0 <= stored["push"]["delay_median_ms"] < 300
-    assert stored["rest"]["false_alarm_time"] == 0.0 and "detection_rate" not in stored["rest"]
-    doc = gate.load(f)
-    ok = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
-    assert ok and all(row["verdict"] == "ok" for row in ok), ok
-    # thresholds x10: the push is missed, the gate says worse
-    bad = gate.compare(doc, [gate.run_one(e, override="th_scale=10") for e in doc["recordings"]])
-    verdicts = {(row["recording"], row["metric"]): row["verdict"] for row in bad}
-    assert verdicts[("push", "detection_rate")] == "worse"
-    # urhrc tune --check: bars for new gains on the same recordings (each entry's model kept)
-    from urhrc.tune.regress import resolve_gains
-    g = io.gains.load(GAINS)
-    res, failed = gate.check(doc, g)
-    assert failed == [] and res[0]["detection_rate"] == 1.0 and res[1]["false_alarm_time"] == 0.0
-    res, failed = gate.check(doc, resolve_gains({}, g, "th_scale=10"))
-    assert failed == ["push: detection rate 0.00 < 1"], failed
-    res, failed = gate.check(doc, g, max_false=0.0)            # the planted push's release is flagged
-    assert [f.split(":")[0] for f in failed] == (["push"] if res[0]["false_alarm_time"] > 0 else [])
-    # a missing input is a one-line error naming it, before any work
-    spec["recordings"][1]["recording"] = "${data}/nowhere.csv"
-    f.write_text(json.dumps(spec))
-    assert cli.main(["regress", "--recordings", str(f), "--quiet"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "nowhere.csv" in err[0] and "URHRC_DATA" in err[0]
-
-
-@pytest.mark.skipif(not PUSH.exists(), reason=f"real UR10e data not found at {PUSH} (set URHRC_DATA)")
-def test_shipped_recordings_gate_holds():
-    """data/regress/recordings.json: the real recordings rerun through urhrc detect give its stored metrics."""
-    from urhrc.detect import gate
-    doc = gate.load(ROOT / "data" / "regress" / "recordings.json")
-    rows = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
-    assert len(doc["recordings"]) == 15 and len(rows) == 2 * 15 + 3
-    assert [r for r in rows if r["verdict"] != "ok"] == []
-    push = {r["metric"]: r["now"] for r in rows if r["recording"] == "push_pose_1"}
-    assert push["detection_rate"] == 1.0 and push["false_alarm_time"] < 0.02      # docs/detection_ur10e.md
-
-
-def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
-    """urhrc tune --real: pushes planted into a recording at rest; the loss's terms on them follow
-    what urhrc detect finds (missed pushes at thresholds x10, no flag on the contact-free row)."""
-    import types
-    from urhrc.detect import gate
-    from urhrc.tune.optimize import theta_from_gains
-    from urhrc.tune.realdata import real_data, real_loss
-    from urhrc.tune.regress import resolve_gains
-    r = at_rest(robot, N=1200, seed=2)
-    io.save(io.Dataset(t=r["t"], q=r["q"], qd=r["qd"], current=r["current"], robot="ur10e"), tmp_path / "rest.npz")
-    spec = {"format": gate.FORMAT, "version": 1, "recordings": [
-        {"name": "rest", "recording": "rest.npz", "robot": str(MODEL), "gains": str(GAINS)},
-        {"name": "labelled", "recording": "rest.npz", "events": str(LABELS), "robot": str(MODEL), "gains": str(GAINS)}]}
-    (tmp_path / "r.json").write_text(json.dumps(spec))
-    doc = gate.load(tmp_path / "r.json")
-    prob = types.SimpleNamespace(dt=1.0 / RATE, decimation=1, v_push=0.15)
-    g = io.gains.load(GAINS)
-    extra = {k: g[k] for k in ("v_rest", "move_hold", "th_move", "th_vel", "base_rate", "rest_band", "th_steady",
-                               "settle_time", "max_contact", "warmup")}
-    real = real_data(doc, prob, RATE, pushes=2, seed=0, detector=extra)
-    assert real.names == ("rest",) and real.n_pushes == 2                   # the labelled entry is --check's
-    det = np.asarray(real.data.w.det[0])
-    assert 0.6 * RATE < det.sum() < 2 * 1.35 * RATE                          # two pushes of 0.53-1.35 s
-    free = np.asarray(real.data.w.free[0])
-    assert not np.any((det > 0) & (free > 0)) and free.sum() > 0.5 * len(free)
-    miss_only = {"miss": 1.0, "false": 0.0, "iso": 0.0, "push": 0.0, "still": 0.0}
-    false_only = dict(miss_only, miss=0.0, false=1.0)
-    lo = theta_from_gains(g)
-    hi = theta_from_gains(resolve_gains({}, g, "th_scale=10"))
-    m_lo = float(real_loss(prob, g, real, miss_only)(lo, real.data))
-    m_hi = float(real_loss(prob, g, real, miss_only)(hi, real.data))
-    f_lo = float(real_loss(prob, g, real, false_only)(lo, real.data))
-    # the same rows through urhrc detect's scan: its hard flag on the push ticks and elsewhere
-    a = {k: np.asarray(v[0]) for k, v in real.data.meas._asdict().items() if k in ("t", "q", "qd", "current", "wrench")}
-    res = detect(robot, a, _gains_file())
-    on_push = float(np.mean(res["contact"][det > 0]))
-    flagged_free = float(np.mean(res["contact"][free > 0]))
-    assert m_hi > 0.9, m_hi                                                 # x10: both pushes missed
-    assert abs(m_lo - (1.0 - on_push)) < 0.15 and on_push > 0.3, (m_lo, on_push)   # soft miss ~ unflagged share
-    # false term: the soft flag (sigmoid, temperature 0.5 N m; 6 joints and the norm) has a floor
-    # at rest (0.15 here) where the hard detector flags nothing; it follows the hard flag upwards
-    tiny = resolve_gains({}, g, "th_scale=0.05")
-    f_tiny = float(real_loss(prob, g, real, false_only)(theta_from_gains(tiny), real.data))
-    f_hi = float(real_loss(prob, g, real, false_only)(hi, real.data))
-    res_tiny = detect(robot, a, {**_gains_file(), **{k: tiny[k] for k in ("th_on", "th_off", "norm_on", "norm_off")}})
-    assert flagged_free == 0.0 and f_hi < 0.01 < f_lo < 0.3, (flagged_free, f_hi, f_lo)
-    assert np.mean(res_tiny["contact"][free > 0]) > 0.1 and f_tiny > 0.5, f_tiny      # both rise
