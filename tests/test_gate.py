@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -86,7 +87,7 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     import types
     from urhrc.detect import gate
     from urhrc.tune.optimize import theta_from_gains
-    from urhrc.tune.realdata import real_data, real_loss
+    from urhrc.tune.realdata import real_data, real_terms
     from urhrc.tune.regress import resolve_gains
     r = at_rest(robot, N=1200, seed=2)
     io.save(io.Dataset(t=r["t"], q=r["q"], qd=r["qd"], current=r["current"], robot="ur10e"), tmp_path / "rest.npz")
@@ -105,13 +106,10 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     assert 0.6 * RATE < det.sum() < 2 * 1.35 * RATE                          # two pushes of 0.53-1.35 s
     free = np.asarray(real.data.w.free[0])
     assert not np.any((det > 0) & (free > 0)) and free.sum() > 0.5 * len(free)
-    miss_only = {"miss": 1.0, "false": 0.0, "iso": 0.0, "push": 0.0, "still": 0.0}
-    false_only = dict(miss_only, miss=0.0, false=1.0)
+    terms = jax.jit(real_terms(prob, g, real))                               # one compile for every theta
     lo = theta_from_gains(g)
     hi = theta_from_gains(resolve_gains({}, g, "th_scale=10"))
-    m_lo = float(real_loss(prob, g, real, miss_only)(lo, real.data))
-    m_hi = float(real_loss(prob, g, real, miss_only)(hi, real.data))
-    f_lo = float(real_loss(prob, g, real, false_only)(lo, real.data))
+    (m_lo, f_lo), (m_hi, f_hi) = (np.asarray(terms(th, real.data))[:2] for th in (lo, hi))
     # the same rows through urhrc detect's scan: its hard flag on the push ticks and elsewhere
     a = {k: np.asarray(v[0]) for k, v in real.data.meas._asdict().items() if k in ("t", "q", "qd", "current", "wrench")}
     res = detect(robot, a, _gains_file())
@@ -122,8 +120,7 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     # false term: the soft flag (sigmoid, temperature 0.5 N m; 6 joints and the norm) has a floor
     # at rest (0.15 here) where the hard detector flags nothing; it follows the hard flag upwards
     tiny = resolve_gains({}, g, "th_scale=0.05")
-    f_tiny = float(real_loss(prob, g, real, false_only)(theta_from_gains(tiny), real.data))
-    f_hi = float(real_loss(prob, g, real, false_only)(hi, real.data))
+    f_tiny = float(terms(theta_from_gains(tiny), real.data)[1])
     res_tiny = detect(robot, a, {**_gains_file(), **{k: tiny[k] for k in ("th_on", "th_off", "norm_on", "norm_off")}})
     assert flagged_free == 0.0 and f_hi < 0.01 < f_lo < 0.3, (flagged_free, f_hi, f_lo)
     assert np.mean(res_tiny["contact"][free > 0]) > 0.1 and f_tiny > 0.5, f_tiny      # both rise

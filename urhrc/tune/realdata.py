@@ -157,20 +157,29 @@ def real_data(doc: dict, prob, rate: float, *, pushes: int = 3, seed: int = 0, g
                     n_pushes=n_push)
 
 
-def real_loss(prob, base: dict, real: RealData, weights=None):
-    """``loss(theta) -> scalar``: the surrogate's ``miss`` and ``false`` terms on the real rows
-    (the same theta -> gains map as the simulated replay; iso/push/still weighted 0)."""
-    from .objective import WEIGHTS, combine, term_sums
+def real_terms(prob, base: dict, real: RealData):
+    """``terms(theta, data) -> (5,)``: the surrogate's per-term means on the real rows
+    ([miss, false, iso, push, still], each sum over its weight total; the same theta -> gains map
+    as the simulated replay)."""
+    from .objective import term_sums
     from .optimize import params_from_theta
-    w = dict(WEIGHTS if weights is None else weights)
-    w.update(iso=0.0, push=0.0, still=0.0)
     shim = types.SimpleNamespace(step=real.step)
 
-    def loss(theta, data):
+    def terms(theta, data):
         params = params_from_theta(shim, theta, base)
         B = data.q0.shape[0]
         pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + jnp.shape(x)), params)
         pb = pb._replace(admittance=pb.admittance._replace(p_d=data.p_d))
         sums = term_sums(real.step, pb, data.meas, data.q0, data.qd0, data.w, prob.v_push, w0=data.w0)
-        return combine(sums, real.counts, w)
-    return loss
+        return sums / jnp.maximum(real.counts, 1.0)
+    return terms
+
+
+def real_loss(prob, base: dict, real: RealData, weights=None):
+    """``loss(theta, data) -> scalar``: the surrogate's ``miss`` and ``false`` terms of
+    :func:`real_terms` weighted as the simulated replay's (iso/push/still weighted 0)."""
+    from .objective import WEIGHTS
+    w = dict(WEIGHTS if weights is None else weights)
+    lam = jnp.asarray([w["miss"], w["false"], 0.0, 0.0, 0.0])
+    terms = real_terms(prob, base, real)
+    return lambda theta, data: jnp.sum(lam.astype(real.counts.dtype) * terms(theta, data))
