@@ -121,7 +121,7 @@ def run_one(entry: dict, gains: dict | None = None, override: str | None = None)
 
 def compare(doc: dict, results: list[dict]) -> list[dict]:
     """Rows ``{"recording", "metric", "baseline", "now", "tolerance", "verdict"}`` of every gated metric."""
-    from ..tune.regress import verdict
+    from ..tune.regress import _higher, verdict
     tol = {**DEFAULT_TOLERANCE, **(doc.get("tolerance") or {})}
     rows = []
     for e, m in zip(doc["recordings"], results):
@@ -132,29 +132,14 @@ def compare(doc: dict, results: list[dict]) -> list[dict]:
             o = float("nan") if old.get(k) is None else float(old[k])
             n = float("nan") if m.get(k) is None else float(m[k])
             rows.append({"recording": e["name"], "metric": k, "baseline": old.get(k), "now": m.get(k),
-                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k]))})
+                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k])), "higher_is_better": _higher(k)})
     return rows
 
 
 def format_rows(rows: list[dict]) -> str:
     """The plain-text table of :func:`compare` (recording, metric, baseline, now, tolerance, verdict)."""
-    def num(k, v):
-        if v is None or not np.isfinite(v):
-            return "-"
-        if k == "false_alarm_time":
-            return f"{100 * v:.2f} %"
-        if k.startswith("delay"):
-            return f"{v:.0f} ms"
-        return f"{v:.3g}"
-    head = ("recording", "metric", "baseline", "now", "tolerance", "verdict")
-    def word(v):
-        return v.upper() if v in ("worse", "better") else v
-    body = [(r["recording"], r["metric"], num(r["metric"], r["baseline"]), num(r["metric"], r["now"]),
-             num(r["metric"], r["tolerance"]), word(r["verdict"])) for r in rows]
-    w = [max(len(str(x[i])) for x in [head] + body) for i in range(6)]
-    return "\n".join("  ".join([str(x[0]).ljust(w[0]), str(x[1]).ljust(w[1])] + [str(v).rjust(w[i + 2])
-                                                                                  for i, v in enumerate(x[2:])])
-                     for x in [head] + body)
+    from ..tune.regress import format_table
+    return format_table(rows, lead="recording")
 
 
 def write(doc: dict, results: list[dict]) -> None:

@@ -195,21 +195,13 @@ def problem(model="identified", *, rate: float = 500.0, dt: float = 0.002, noise
         if float(np.asarray(robot.payload.mass)) == 0 and not _identified_with_tool(model):
             robot = robot.with_payload(*tool)
     sn = truth.sensors
-    pg = paper_gains()
     # with a tare the bias is found at each row's start (init's wrench); else the plant's exact bias
     ft = ft_calibration(float(np.asarray(truth.tool.mass)), np.asarray(truth.tool.com),
                         bias=None if tare is not None else np.asarray(sn.ft_bias))
-    extra = {}
-    if detector:
-        from ..hrc.detection import check_detection_gains
-        extra = check_detection_gains(dict(detector))
     with warnings.catch_warnings():
         if tool_in_link or _identified_with_tool(model):    # the tool is in link n, not a payload
             warnings.filterwarnings("ignore", message="ft.tool_mass > 0 but the robot carries no payload")
-        step = hrc_step(robot, residual_observer(pg["G"]),
-                        admittance(kp=pg["kp"], kr=pg["kr"], r_th=pg["r_th"], deadzone="smooth",
-                                   dz_temperature=pg["dz_temperature"]),
-                        contact_detector(th=pg["th_on"], norm_on=pg["norm_on"], **extra), ft=ft, dt=dt * dec)
+        step = tuning_step(robot, ft, dt * dec, detector)
     prob = Problem(plant=plant, model=robot, step=step, dt=float(dt), decimation=dec,
                    controller=_factory(step, tare), v_push=float(v_push), tau_floor=float(tau_floor),
                    tare=tare, truth=truth)
@@ -218,6 +210,22 @@ def problem(model="identified", *, rate: float = 500.0, dt: float = 0.002, noise
 
 
 _PROBLEMS: dict = {}
+
+
+def tuning_step(robot, ft, dt: float, detector: dict | None = None):
+    """The step the tuner replays: :func:`urhrc.hrc.hrc_step` of ``robot`` with the paper's gains (the
+    tuned values travel in its parameters), a smooth admittance dead zone (r_th has a gradient), the
+    detector settings ``detector`` (:data:`urhrc.hrc.detection.DETECTION_GAINS` keys, checked) and
+    the F/T calibration ``ft``; ``dt`` its control period [s]."""
+    pg = paper_gains()
+    extra = {}
+    if detector:
+        from ..hrc.detection import check_detection_gains
+        extra = check_detection_gains(dict(detector))
+    return hrc_step(robot, residual_observer(pg["G"]),
+                    admittance(kp=pg["kp"], kr=pg["kr"], r_th=pg["r_th"], deadzone="smooth",
+                               dz_temperature=pg["dz_temperature"]),
+                    contact_detector(th=pg["th_on"], norm_on=pg["norm_on"], **extra), ft=ft, dt=dt)
 
 
 def _model_key(robot):

@@ -76,11 +76,10 @@ def real_data(doc: dict, prob, rate: float, *, pushes: int = 3, seed: int = 0, g
     """
     from .. import io
     from ..detect import core
-    from ..hrc import Measurement, admittance, contact_detector, ft_calibration, hrc_step, residual_observer
+    from ..hrc import Measurement, ft_calibration
     from ..model.kinematics import flange_pose
     from ..model.store import resolve_model
-    from .gains import paper_gains
-    from .objective import TickWeights, ReplayData, counts_of
+    from .objective import ReplayData, TickWeights, counts_of, tuning_step
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
     entries = [e for e in doc["recordings"] if not e.get("events")]
     if not entries:
@@ -142,16 +141,7 @@ def real_data(doc: dict, prob, rate: float, *, pushes: int = 3, seed: int = 0, g
     q0 = jnp.asarray(np.stack([r[0]["q"][0] for r in rows]), dtype)
     qd0 = jnp.asarray(np.stack([r[0]["qd"][0] for r in rows]), dtype)
     p_d = jax.vmap(lambda q: flange_pose(robot, q)[:3, 3])(q0).astype(dtype)
-    pg = paper_gains()
-    extra = {}
-    if detector:
-        from ..hrc.detection import check_detection_gains
-        extra = check_detection_gains(dict(detector))
-    step = hrc_step(robot, residual_observer(pg["G"]),
-                    admittance(kp=pg["kp"], kr=pg["kr"], r_th=pg["r_th"], deadzone="smooth",
-                               dz_temperature=pg["dz_temperature"]),
-                    contact_detector(th=pg["th_on"], norm_on=pg["norm_on"], **extra),
-                    ft=ft_calibration(0.0, np.zeros(3), bias=None), dt=prob.dt * prob.decimation)
+    step = tuning_step(robot, ft_calibration(0.0, np.zeros(3), bias=None), prob.dt * prob.decimation, detector)
     data = ReplayData(meas=meas, q0=q0, qd0=qd0, w=w, p_d=p_d, w0=jnp.zeros((len(rows), 6), dtype))
     return RealData(step=step, data=data, counts=jnp.asarray(counts_of(w), dtype), names=tuple(names),
                     n_pushes=n_push)

@@ -68,7 +68,6 @@ HIGHER_IS_BETTER = ("detection_rate", "isolation_accuracy")      # prefixes
 #: overall metrics a baseline must be able to fail on (make_baseline refuses otherwise)
 MUST_GATE = ("detection_rate", "isolation_accuracy", "delay_median_ms", "false_alarms_per_hour",
              "polish_pos_err_rms_mm")
-_UNIT = {"false_alarm_time": " (fraction)", "false": "/h", "delay": " ms", "polish": " mm"}
 
 
 class BaselineError(ValueError):
@@ -179,13 +178,6 @@ def ungateable(base: dict) -> list:
     return [k for k, old, _ in _rows(m, m) if _higher(k) and np.isfinite(old) and old <= _tol(k, tol)]
 
 
-def _unit(key):
-    for p, u in _UNIT.items():
-        if key.startswith(p):
-            return u
-    return ""
-
-
 def _num(key: str, v) -> str:
     if v is None or not np.isfinite(v):
         return "-"
@@ -193,6 +185,8 @@ def _num(key: str, v) -> str:
         return f"{v:.0f} ms"
     if key == "false_alarm_time":
         return f"{100 * v:.2f} %"
+    if key == "false_episodes":
+        return f"{v:.3g}"
     if key.startswith("false"):
         return f"{v:.1f}/h"
     if key.startswith("polish"):
@@ -200,14 +194,18 @@ def _num(key: str, v) -> str:
     return f"{v:.3f}"
 
 
-def format_table(rows: list) -> str:
-    """The plain-text table of :func:`compare_table` (metric, baseline, now, tolerance, verdict)."""
-    head = ("metric", "baseline", "now", "tolerance", "verdict")
-    body = [(r["metric"], _num(r["metric"], r["baseline"]), _num(r["metric"], r["now"]),
+def format_table(rows: list, lead: str | None = None) -> str:
+    """The plain-text table of :func:`compare_table` (metric, baseline, now, tolerance, verdict);
+    ``lead``: a row key shown first (e.g. ``"recording"`` for :func:`urhrc.detect.gate.compare`)."""
+    head = ((lead,) if lead else ()) + ("metric", "baseline", "now", "tolerance", "verdict")
+    body = [((r[lead],) if lead else ()) + (
+             r["metric"], _num(r["metric"], r["baseline"]), _num(r["metric"], r["now"]),
              ("-" if r["higher_is_better"] else "+") + _num(r["metric"], r["tolerance"]),
              r["verdict"].upper() if r["verdict"] in ("worse", "better") else r["verdict"]) for r in rows]
-    w = [max(len(str(x[i])) for x in [head] + body) for i in range(5)]
-    fmt = lambda x: "  ".join([str(x[0]).ljust(w[0])] + [str(v).rjust(w[i + 1]) for i, v in enumerate(x[1:])])  # noqa: E731
+    n_left = 2 if lead else 1                             # text columns, left-aligned
+    w = [max(len(str(x[i])) for x in [head] + body) for i in range(len(head))]
+    fmt = lambda x: "  ".join([str(v).ljust(w[i]) if i < n_left else str(v).rjust(w[i])  # noqa: E731
+                               for i, v in enumerate(x)])
     return "\n".join([fmt(head)] + [fmt(b) for b in body])
 
 
