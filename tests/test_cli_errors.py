@@ -21,6 +21,7 @@ import pytest
 
 import urhrc
 from urhrc import cli
+from urhrc.commands._common import ArgumentParser
 
 _COMPILES = []
 COMPILE_BUDGET_S = 1.0
@@ -193,7 +194,7 @@ def test_input_mistake(cmd, argv, files, tmp_path, capsys, monkeypatch):
 
 def test_argparse_errors_are_one_line(capsys):
     """The shared parser class: an unknown option or a bad type is ``prog: error: ...; see --help``."""
-    p = cli.ArgumentParser(prog="urhrc x")
+    p = ArgumentParser(prog="urhrc x")
     p.add_argument("--n", type=int)
     with pytest.raises(SystemExit) as e:
         p.parse_args(["--n", "abc"])
@@ -212,7 +213,7 @@ def test_a_long_command_is_never_silent(cmd, files, tmp_path):
     import time
     argv = {"export": ["export", "--out", str(tmp_path / "step.urhrc")],
             "detect": ["detect", files["rec"], "--robot", "ur10", "--out", str(tmp_path / "det"), "--no-figure"]}[cmd]
-    code = ("import sys, time; import jax, urhrc.runtime.cli, urhrc.runtime.export, urhrc.detect.cli; "
+    code = ("import sys, time; import jax, urhrc.commands.run, urhrc.runtime.export, urhrc.commands.detect; "
             "print('IMPORTED', file=sys.stderr, flush=True); from urhrc.cli import main; "
             f"sys.exit(main({argv!r}))")
     from conftest import NO_CACHE_ENV           # it times the compilation: no shared cache

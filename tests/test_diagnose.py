@@ -162,7 +162,7 @@ def test_new_effect_plugs_in():
 
 def test_cli_loop(tmp_path, capsys):
     from urhrc import io
-    from urhrc.diagnose.cli import main_diagnose
+    from urhrc.commands.diagnose import main_diagnose
     data, truth = hidden_effect_case(11, 1, kinds=("coulomb",))
     j = truth[0].joint + 1
     io.save(data, tmp_path / "rec.npz")

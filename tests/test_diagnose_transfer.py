@@ -160,7 +160,7 @@ def test_cli_several_recordings_and_add(setup, tmp_path, capsys):
     """``urhrc diagnose a b c --robot m/ [--add ... --out m2/] --json``: transfer checked, --add
     fitted on all three, joints from 1 in the JSON."""
     from urhrc import io
-    from urhrc.diagnose.cli import main_diagnose
+    from urhrc.commands.diagnose import main_diagnose
     from urhrc.model.store import save_model
     model, recs = setup
     unit = np.sqrt(np.mean(effect_current(make("stribeck", 2, fs=1.0, vs=0.08), context(model, recs[0]))[:, 2] ** 2))

@@ -14,7 +14,7 @@ import pytest
 
 import urhrc
 from urhrc import io
-from urhrc.identify.cli import main_identify
+from urhrc.commands.identify import main_identify
 from urhrc.identify.workflow import classify
 
 PAYLOAD = 4.0                      # [kg]

@@ -24,7 +24,7 @@ import pytest
 
 import urhrc
 from urhrc import io
-from urhrc.identify.cli import main_identify
+from urhrc.commands.identify import main_identify
 from urhrc.model.effects import make
 from urhrc.model.store import load_provenance
 

@@ -33,7 +33,7 @@ REF_K_DOC = [10.7055, 11.6300, 9.3448, 9.9095, 9.4196, 9.7264]
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from urhrc.identify.cli import main_identify
+    from urhrc.commands.identify import main_identify
     out = tmp_path_factory.mktemp("ur10e") / "m"
     ident = ROOT / "identification"
     argv = [str(FIT), "--payload", str(ident / "ur-20_02_19_14harm50secLoad.csv"), "--payload-mass", str(PAYLOAD),

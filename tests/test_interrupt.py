@@ -143,7 +143,7 @@ def test_library_use_keeps_keyboard_interrupt():
     ("/usr/bin/urhrc", ["python", "/usr/bin/urhrc", "run"], True),
     ("-m", ["python", "-m", "urhrc", "run"], True),
     ("-m", ["python", "-X", "importtime", "-m", "urhrc"], True),
-    ("-m", ["python", "-m", "urhrc.runtime.cli"], False),
+    ("-m", ["python", "-m", "urhrc.commands.run"], False),
     ("-c", ["python", "-c", "import urhrc"], False),
     ("/x/pytest", ["python", "/x/pytest", "-q"], False),
 ])

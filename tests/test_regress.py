@@ -100,7 +100,7 @@ def runs(tmp_path_factory):
     """``urhrc regress`` in-process from a temporary folder: baseline gains, G halved, thresholds x3."""
     import os
 
-    from urhrc.tune.cli import main_regress
+    from urhrc.commands.regress import main_regress
     cwd = os.getcwd()
     os.chdir(tmp_path_factory.mktemp("elsewhere"))
     out = {}

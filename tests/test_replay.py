@@ -11,7 +11,7 @@ import urhrc
 from urhrc import io
 from urhrc.io import ur10e_real_dir
 from urhrc.runtime import Loop, ReplayBackend, export_step, load_step, save_step
-from urhrc.runtime.cli import _default_log
+from urhrc.commands.run import _default_log
 
 RATE = 100.0                              # the rate of the real UR10e logs
 PUSH = ur10e_real_dir() / "collision" / "ur-20_01_22-push_pose_1.csv"

@@ -57,7 +57,7 @@ def __dir__():
 
 
 def _keep_functions():
-    """``urhrc.diagnose`` is the function, as before, even after ``import urhrc.diagnose.cli``
+    """``urhrc.diagnose`` is the function, as before, even after ``import urhrc.diagnose.compare``
     (the import system sets the subpackage as an attribute of its parent)."""
     import sys
     import types

@@ -1,4 +1,4 @@
-"""The ``urhrc`` command: thin, it only parses the sub-command and calls the layers.
+"""The ``urhrc`` command: it only dispatches the sub-command to its module in :mod:`urhrc.commands`.
 
     urhrc run [--step step.urhrc] [--robot ur_rtde://HOST] ...   the HRC loop (default: simulated UR10)
     urhrc demo                                                   model currents vs pinocchio
@@ -9,7 +9,6 @@
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 
@@ -17,35 +16,17 @@ from . import _interrupt
 
 # command -> (module, function, one-line help)
 COMMANDS = {
-    "run": ("urhrc.runtime.cli", "main_run", "run the HRC loop: a MuJoCo-simulated UR10 by default, or a robot via ur_rtde"),
-    "export": ("urhrc.runtime.cli", "main_export", "serialise the compiled step with its robot and gains"),
-    "identify": ("urhrc.identify.cli", "main_identify", "identify gravity, drive gains and friction (paper Sec. 4) and more"),
-    "diagnose": ("urhrc.diagnose.cli", "main_diagnose", "compare model and measurements, find the missing effect"),
-    "tune": ("urhrc.tune.cli", "main_tune", "tune G, K_r and thresholds with optax over simulated scenarios"),
-    "sweep": ("urhrc.tune.cli", "main_sweep", "grid/random sweep: Pareto front of false alarms vs detection delay"),
-    "regress": ("urhrc.tune.cli", "main_regress", "rerun a fixed scenario set; non-zero exit on a detection regression"),
-    "detect": ("urhrc.detect.cli", "main_detect", "contact detection over recordings, scored against labelled events"),
-    "simulate": ("urhrc.sim.cli", "main_simulate", "record the simulated UR (excitation, static poses, hold, ...) with planted effects"),
-    "demo": ("urhrc.demo", "main_cli", "the model's currents along the paper's sinusoid, beside pinocchio"),
+    "run": ("urhrc.commands.run", "main_run", "run the HRC loop: a MuJoCo-simulated UR10 by default, or a robot via ur_rtde"),
+    "export": ("urhrc.commands.export", "main_export", "serialise the compiled step with its robot and gains"),
+    "identify": ("urhrc.commands.identify", "main_identify", "identify gravity, drive gains and friction (paper Sec. 4) and more"),
+    "diagnose": ("urhrc.commands.diagnose", "main_diagnose", "compare model and measurements, find the missing effect"),
+    "tune": ("urhrc.commands.tune", "main_tune", "tune G, K_r and thresholds with optax over simulated scenarios"),
+    "sweep": ("urhrc.commands.sweep", "main_sweep", "grid/random sweep: Pareto front of false alarms vs detection delay"),
+    "regress": ("urhrc.commands.regress", "main_regress", "rerun a fixed scenario set; non-zero exit on a detection regression"),
+    "detect": ("urhrc.commands.detect", "main_detect", "contact detection over recordings, scored against labelled events"),
+    "simulate": ("urhrc.commands.simulate", "main_simulate", "record the simulated UR (excitation, static poses, hold, ...) with planted effects"),
+    "demo": ("urhrc.commands.demo", "main_cli", "the model's currents along the paper's sinusoid, beside pinocchio"),
 }
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``urhrc x: error: <what> (see urhrc x --help)``, exit 2."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def positive(kind=float, zero: bool = False):
-    """An argparse ``type``: a number > 0 (``zero=True``: >= 0), else a one-line error naming it."""
-    def parse(text):
-        v = kind(text)
-        if not (v >= 0 if zero else v > 0):
-            raise argparse.ArgumentTypeError(f"must be {'>= 0' if zero else '> 0'}, got {text}")
-        return v
-    parse.__name__ = kind.__name__
-    return parse
 
 
 def _usage() -> str:

@@ -1,7 +1,7 @@
 """``urhrc detect``: the exported step over whole recordings (one jitted scan), scored against labels.
 
 :mod:`~urhrc.detect.core` (the scan, pure), :mod:`~urhrc.detect.score` (episodes and metrics,
-numpy), :mod:`~urhrc.detect.cli` (the command); the figure is :mod:`urhrc.report.detect`.
+numpy), :mod:`~urhrc.commands.detect` (the command); the figure is :mod:`urhrc.report.detect`.
 """
 from .core import (DetectInputError, dataset_arrays, recording_rate, replay_function, resolve, run_detection,
                    split_gains)

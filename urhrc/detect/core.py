@@ -30,7 +30,7 @@ feeds nothing the residual or the detector reads. Same numbers as ``update`` tic
 to float64 rounding (``tests/test_detect.py``); :func:`replay_function_step` scans ``update``
 itself (the reference, and the old path of ``benchmarks/bench_detect.py``).
 
-No files, no clocks: the CLI (``urhrc.detect.cli``) does I/O.
+No files, no clocks: the CLI (``urhrc.commands.detect``) does I/O.
 """
 from __future__ import annotations
 

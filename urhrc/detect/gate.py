@@ -25,7 +25,7 @@ The same file serves ``urhrc tune --check``: :func:`check` runs new gains on its
 (each entry's model kept) against fixed bars instead of stored metrics.
 
 This module reads the recordings, events, models and gains it names (the I/O of the command
-layer, as :mod:`urhrc.detect.cli` does); the detection itself is :mod:`urhrc.detect.core`'s.
+layer, as :mod:`urhrc.commands.detect` does); the detection itself is :mod:`urhrc.detect.core`'s.
 """
 from __future__ import annotations
 

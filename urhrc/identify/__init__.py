@@ -18,11 +18,11 @@ from .paper import (GainFit, GravityFit, K1Fit, PaperResult, assemble_robot, com
 from .full import Experiment, FullResult, base_parameters, identify_full, regressor_batch
 from .excitation import FourierTrajectory, design_excitation, trajectory_condition
 from ..model.store import load_model as load_robot, save_model as save_robot
-from .cli import main_identify
+
 
 __all__ = ["IdentificationError", "FilterSpec", "derivatives", "lowpass", "prepare", "FrictionFit",
            "fit_friction_lm", "fit_friction_nm", "friction_model", "GainFit", "GravityFit", "K1Fit",
            "PaperResult", "assemble_robot", "combine_xi", "fit_drive_gains", "fit_gravity", "fit_k1",
            "friction_residuals", "identify_paper", "predict_currents", "static_poses", "Experiment",
            "FullResult", "base_parameters", "identify_full", "regressor_batch", "FourierTrajectory",
-           "design_excitation", "trajectory_condition", "load_robot", "save_robot", "main_identify"]
+           "design_excitation", "trajectory_condition", "load_robot", "save_robot"]

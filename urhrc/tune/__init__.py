@@ -7,4 +7,4 @@ from .optimize import tune, evaluate
 from .sweep import parse_grid, run_sweep, pareto
 from .regress import regress, make_baseline
 from .sharding import batch_mesh, shard_batch, initialize
-from .cli import main_tune, main_sweep, main_regress
+

@@ -63,7 +63,7 @@ def identify_plant(plant, out, *, dt: float = 0.002, progress=None, **settings):
       RuntimeError: ``urhrc identify`` failed (its message on stderr).
     """
     from .. import io
-    from ..identify.cli import main_identify
+    from urhrc.commands.identify import main_identify   # TODO(issue 26): a library workflow
     from ..sim.experiments import experiment
     bad = sorted(set(settings) - set(IDENT_DEFAULTS))
     if bad:

@@ -8,8 +8,8 @@ import os
 import sys
 import time
 
-from .._progress import Reporter
-from ..cli import ArgumentParser, positive
+from urhrc._progress import Reporter
+from urhrc.commands._common import ArgumentParser, positive
 
 
 def _common(p):
@@ -45,14 +45,14 @@ def _setup(a):
     if a.x64:
         jax.config.update("jax_enable_x64", True)
     if a.distributed:
-        from .sharding import initialize
+        from urhrc.tune.sharding import initialize
         initialize()
     return jax
 
 
 def _scen(a, seed, n):
     import jax
-    from .. import sim
+    from urhrc import sim
     return sim.scenarios(jax.random.key(seed), n=n, duration=a.duration)
 
 
@@ -64,8 +64,8 @@ def _set_meta(a, seed, n):
 
 def _problem(a):
     """The tuning problem of the command line; a bad --robot / --plant-effect raises ValueError."""
-    from . import objective as ob
-    from ..model.store import effect_from_spec, resolve_model
+    from urhrc.tune import objective as ob
+    from urhrc.model.store import effect_from_spec, resolve_model
     for e in a.plant_effect:
         effect_from_spec(e)
     model = a.model if a.robot is None else resolve_model(a.robot)
@@ -82,7 +82,7 @@ def _detector_extras(a) -> dict:
     if not a.detector_gains:
         return {}
     import json
-    from ..hrc.detection import DETECTION_GAINS
+    from urhrc.hrc.detection import DETECTION_GAINS
     try:
         with open(a.detector_gains) as f:
             g = json.load(f)
@@ -93,7 +93,7 @@ def _detector_extras(a) -> dict:
 
 def _precheck(a):
     """The command line's input mistakes, cheaply and before any JAX work (ValueError, one line)."""
-    from ..model.store import effect_from_spec, resolve_model
+    from urhrc.model.store import effect_from_spec, resolve_model
     for e in a.plant_effect:
         effect_from_spec(e)
     if a.robot is not None:
@@ -115,7 +115,7 @@ def _precheck(a):
 
 def _weights(specs) -> dict:
     """The surrogate weights: the defaults with ``--weight TERM=VALUE`` applied (ValueError, one line)."""
-    from .objective import WEIGHTS
+    from urhrc.tune.objective import WEIGHTS
     out = dict(WEIGHTS)
     for spec in specs:
         name, sep, val = spec.partition("=")
@@ -168,7 +168,7 @@ def main_tune(argv=None) -> int:
         _precheck(a)
         a.weights = _weights(a.weight)
         if a.check or a.real:
-            from ..detect import gate
+            from urhrc.detect import gate
             a.check_doc = gate.load(a.check) if a.check else None
             a.real_doc = gate.load(a.real) if a.real else None
     except ValueError as exc:
@@ -183,9 +183,9 @@ def _tune(a, rep) -> int:
     t_all = time.perf_counter()
     with rep.stage("starting JAX"):
         jax = _setup(a)
-        from .gains import paper_gains, save_gains
-        from .metrics import jsonable, table
-        from .optimize import evaluate, tune
+        from urhrc.tune.gains import paper_gains, save_gains
+        from urhrc.tune.metrics import jsonable, table
+        from urhrc.tune.optimize import evaluate, tune
     n_held = a.held_out or a.scenarios
     rep.say(f"{a.scenarios} scenarios x {a.duration:g} s at {a.rate:g} Hz, {a.iters} iterations (a closed-loop "
             f"rollout every {a.resync}), {n_held} held-out; devices {jax.devices()}")
@@ -200,7 +200,7 @@ def _tune(a, rep) -> int:
         held = _scen(a, a.seed + 1000, n_held)
     mesh = None
     if a.shard:
-        from .sharding import batch_mesh
+        from urhrc.tune.sharding import batch_mesh
         mesh = batch_mesh()
     t0 = time.perf_counter()
     last = [t0]
@@ -214,7 +214,7 @@ def _tune(a, rep) -> int:
             last[0] = now
     real = None
     if a.real:
-        from .realdata import real_data
+        from urhrc.tune.realdata import real_data
         try:
             with rep.stage(f"reading the real recordings of {a.real} (pushes planted into those at rest)"):
                 real = real_data(a.real_doc, prob, a.rate, pushes=a.real_pushes, seed=a.seed, grace=a.grace,
@@ -242,7 +242,7 @@ def _tune(a, rep) -> int:
     gains.update(_detector_extras(a))
     bad = []
     if a.check:
-        from ..detect import gate
+        from urhrc.detect import gate
         with rep.stage(f"checking the tuned gains on the {len(a.check_doc['recordings'])} recording(s) of {a.check}"):
             with jax.enable_x64(True):                       # as urhrc detect runs them
                 checked, bad = gate.check(a.check_doc, gains, a.max_false, a.min_detection)
@@ -285,166 +285,11 @@ def _gains_table(a: dict, b: dict) -> str:
     return "\n".join(rows)
 
 
-def main_sweep(argv=None) -> int:
-    p = ArgumentParser(prog="urhrc sweep", description="Grid/random sweep; Pareto front of false alarms vs delay.")
-    _common(p)
-    p.add_argument("--grid", default="G=1:20:8,r_th=2:20:10")
-    p.add_argument("--random", type=positive(int, zero=True), default=0,
-                   help="draw N random points in the grid's ranges instead")
-    p.add_argument("--chunk-rows", type=positive(int), default=8192, help="rows per batched rollout")
-    p.add_argument("--out", default="sweep")
-    a = p.parse_args(argv)
-    from .sweep import grid_points, parse_grid
-    try:
-        _precheck(a)
-        grid = parse_grid(a.grid)
-        if os.path.exists(a.out) and not os.path.isdir(a.out):
-            raise ValueError(f"--out {a.out}: a file, not a folder; fix: give a folder name")
-    except ValueError as exc:
-        print(f"urhrc sweep: error: {exc}", file=sys.stderr)
-        return 2
-    pts = grid_points(grid, "random" if a.random else "grid", a.random, a.seed)
-    rep = Reporter("urhrc sweep", quiet=a.no_progress)
-    with rep:
-        with rep.stage("starting JAX"):
-            _setup(a)
-            from ..report.tune import write_sweep
-            from .sweep import run_sweep
-        rep.say(f"{len(pts)} grid points x {a.scenarios} scenarios x {a.duration:g} s at {a.rate:g} Hz")
-        try:
-            with rep.stage("building the simulated plant, the model and the step"):
-                prob = _problem(a)
-        except ValueError as exc:
-            print(f"urhrc sweep: error: {exc}", file=sys.stderr)
-            return 2
-        with rep.stage("drawing the scenarios"):
-            scen = _scen(a, a.seed, a.scenarios)
-        t0 = time.perf_counter()
-        with rep.stage("sweeping (the first chunk compiles the batched rollout)", done=False):
-            res = run_sweep(prob, scen, pts, backend=a.backend, chunk_rows=a.chunk_rows, progress=False, say=rep.say)
-        paths = write_sweep(res, a.out, {**_set_meta(a, a.seed, a.scenarios), "grid": a.grid, "robot": prob.robot_id})
-    print(open(paths["md"]).read())
-    print(f"{len(pts)} points in {time.perf_counter() - t0:.1f} s; files: " + ", ".join(paths.values()))
-    return 0
-
-
-def main_regress(argv=None) -> int:
-    p = ArgumentParser(prog="urhrc regress",
-                       description="Rerun the baseline's scenario set (and, with --recordings, fixed recordings "
-                                   "through urhrc detect): a table of what changed; exit 1 on a regression beyond "
-                                   "tolerance (the rule: urhrc.tune.regress).")
-    p.add_argument("--baseline", default=None, help="baseline JSON (default: the one shipped with urhrc)")
-    p.add_argument("--recordings", default=None, metavar="FILE",
-                   help="also rerun the recordings of this file (urhrc.detect.gate; e.g. data/regress/recordings.json)")
-    p.add_argument("--gains", default=None, help="gains JSON to check (default: the baseline's, and each recording's)")
-    p.add_argument("--set", dest="override", default=None,
-                   help='override gains, e.g. "G=1.8" or "th_scale=3" (all thresholds x3)')
-    p.add_argument("--backend", default=None, choices=["mjx", "mujoco"])
-    p.add_argument("--write-baseline", action="store_true",
-                   help="(re)write the baseline (with --baseline) and/or the recordings' metrics (with --recordings) "
-                        "from a fresh run")
-    p.add_argument("--update", action="store_true", help="after the check, store this run's metrics in the baseline")
-    p.add_argument("--strict", action="store_true", help="also exit 1 when a metric improved beyond tolerance "
-                                                         "(a stale baseline: accept it with --update)")
-    p.add_argument("--json", action="store_true", help="print the comparison rows as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
-    p.add_argument("--x64", action="store_true", help="(ignored: the set runs in the baseline's own dtype)")
-    a = p.parse_args(argv)
-    from ..detect import gate
-    from .gains import load_gains
-    from .regress import (BaselineError, compare_table, format_table, load_baseline, make_baseline, resolve_gains,
-                          run_set)
-    try:
-        rec_doc = gate.load(a.recordings) if a.recordings else None
-        user_gains = load_gains(a.gains) if a.gains else None
-        if a.write_baseline:
-            if a.baseline is None and not a.recordings:
-                raise ValueError("--write-baseline needs --baseline FILE (the packaged one: "
-                                 "urhrc/tune/data/detection_baseline.json) or --recordings FILE")
-            base = g = None
-        else:
-            base = load_baseline(a.baseline)
-            g = resolve_gains(base, user_gains, a.override)
-    except (BaselineError, gate.GateError, ValueError) as exc:
-        print(f"urhrc regress: error: {exc}", file=sys.stderr)
-        return 2
-    rep = Reporter("urhrc regress", quiet=a.quiet)
-    rec_results = None
-    with rep:
-        with rep.stage("starting JAX"):
-            import jax
-            if rec_doc is not None:         # urhrc detect's dtype (the scenario set keeps the baseline's)
-                jax.config.update("jax_enable_x64", True)
-        if rec_doc is not None:
-            rec_results = []
-            for k, e in enumerate(rec_doc["recordings"]):
-                first = " (the first compiles the step's scan)" if k == 0 else ""
-                with rep.stage(f"detecting on {e['name']}{first}"):
-                    rec_results.append(gate.run_one(e, user_gains, a.override))
-        if a.write_baseline:
-            if rec_doc is not None:
-                gate.write(rec_doc, rec_results)
-                print(f"wrote the metrics of {len(rec_results)} recording(s) to {a.recordings}")
-            if a.baseline is not None:
-                try:
-                    with rep.stage("running the baseline set with the paper's gains (the first rollout compiles)"):
-                        make_baseline(a.baseline)
-                except BaselineError as exc:
-                    print(f"urhrc regress: error: {exc}", file=sys.stderr)
-                    return 2
-                print(f"wrote {a.baseline}")
-            return 0
-        s = base["scenario_set"]
-        with rep.stage(f"rerunning the baseline set ({s.get('n')} scenarios x {float(s.get('duration', 0)):g} s "
-                       f"at {float(s.get('rate', 0)):g} Hz; the first rollout compiles)"):
-            m = run_set(s, g, a.backend)
-    rows = compare_table(m, base["metrics"], base.get("tolerance", {}))
-    rec_rows = gate.compare(rec_doc, rec_results) if rec_doc is not None else []
-    if a.json:
-        import json
-        from .metrics import jsonable
-        print(json.dumps(jsonable(rows if rec_doc is None else {"scenario_set": rows, "recordings": rec_rows}),
-                         indent=1))
-    else:
-        print(format_table(rows))
-        if rec_rows:
-            print("\n" + gate.format_rows(rec_rows))
-    worse = [r["metric"] for r in rows if r["verdict"] == "worse"]
-    worse += [f"{r['recording']}: {r['metric']}" for r in rec_rows if r["verdict"] == "worse"]
-    better = [r["metric"] for r in rows if r["verdict"] == "better"]
-    better += [f"{r['recording']}: {r['metric']}" for r in rec_rows if r["verdict"] == "better"]
-    print()
-    if better:
-        print(f"improved beyond tolerance: {', '.join(better)}"
-              + ("" if a.update else " (the baseline is stale; `--update` stores these metrics)"))
-    if a.update:
-        from .regress import make_baseline as _mb
-        _mb(a.baseline or _packaged(), base["scenario_set"],
-            g if (a.gains or a.override) else base.get("gains", "paper"), base.get("tolerance"), metrics=m)
-        print(f"updated {a.baseline or _packaged()}")
-        if rec_doc is not None:
-            gate.write(rec_doc, rec_results)
-            print(f"updated {a.recordings}")
-    if worse:
-        print(f"REGRESSION (worse beyond tolerance): {', '.join(worse)}")
-        return 1
-    if better and a.strict and not a.update:
-        print("stale baseline (--strict)")
-        return 1
-    print("no regression")
-    return 0
-
-
-def _packaged():
-    from .regress import default_baseline_path
-    return str(default_baseline_path())
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    cmds = {"tune": main_tune, "sweep": main_sweep, "regress": main_regress}
+    cmds = {"tune": main_tune}
     if not argv or argv[0] not in cmds:
-        print("usage: python -m urhrc.tune.cli {tune,sweep,regress} ...", file=sys.stderr)
+        print("usage: python -m urhrc.commands.tune tune ...", file=sys.stderr)
         return 2
     return cmds[argv[0]](argv[1:])
 

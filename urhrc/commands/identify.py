@@ -45,7 +45,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import IdentificationError
+from urhrc.identify.errors import IdentificationError
 
 __all__ = ["main_identify", "build_parser"]
 
@@ -63,7 +63,7 @@ def _files(patterns):
 
 
 def build_parser():
-    from ..cli import ArgumentParser           # one-line argparse errors, exit 2
+    from urhrc.commands._common import ArgumentParser           # one-line argparse errors, exit 2
     p = ArgumentParser(prog="urhrc identify", description="a model folder from the recordings you have (see the module docstring)",
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="example (the shared UR10e data): see docs/identification_ur10e.md")
@@ -179,7 +179,7 @@ def _sniff(path: Path, flag: str):
 
 
 def _load(path, flag, prog):
-    from .. import io
+    from urhrc import io
     p = Path(path)
     if not p.exists():
         raise _InputError(f"{flag} {path!r}: no such file; fix: check the path (globs are expanded)")
@@ -197,10 +197,10 @@ def _load(path, flag, prog):
 
 def _inputs(a, prog):
     """Everything the command needs, loaded and checked before any computation or file is written."""
-    from ..model.robot import RobotDescriptionError
-    from ..model.store import resolve_model
-    from ._common import check_robot_name
-    from .workflow import classify
+    from urhrc.model.robot import RobotDescriptionError
+    from urhrc.model.store import resolve_model
+    from urhrc.identify._common import check_robot_name
+    from urhrc.identify.workflow import classify
     try:
         nominal = resolve_model(a.robot)
     except (RobotDescriptionError, OSError, ValueError) as exc:
@@ -264,12 +264,12 @@ def _name(path):
 def _identify(a, nominal, items, prog):
     """Run the chosen procedure; returns a dict with the model and everything the report shows."""
     import numpy as np
-    from .filtering import FilterSpec, prepare
-    from .full import EXCITATION_FILTER, Experiment, identify_full
-    from .paper import identify_paper
-    from ..model.effects import PAYLOAD_PARAMS, make
-    from .full import lm_effect_ok
-    from .workflow import (LM_APPLIES, MEMORY, EffectsFit, choose_method, effect_currents, effect_plan, fit_effects,
+    from urhrc.identify.filtering import FilterSpec, prepare
+    from urhrc.identify.full import EXCITATION_FILTER, Experiment, identify_full
+    from urhrc.identify.paper import identify_paper
+    from urhrc.model.effects import PAYLOAD_PARAMS, make
+    from urhrc.identify.full import lm_effect_ok
+    from urhrc.identify.workflow import (LM_APPLIES, MEMORY, EffectsFit, choose_method, effect_currents, effect_plan, fit_effects,
                            fit_memory_friction, free_params, pose_set, residual_rms)
     st_u = [it for it in items if it[2] == "static" and not it[4]]
     st_l = [it for it in items if it[2] == "static" and it[4]]
@@ -433,7 +433,7 @@ def _identify(a, nominal, items, prog):
         robot = robot.replace(effects=others)
         rec["effects_robot"] = robot
     if a.rest_value == "auto" and mem_prep:          # eq. (23)'s value at rest (urhrc/identify/rest.py)
-        from .rest import rest_stage
+        from urhrc.identify.rest import rest_stage
         robot = rest_stage(robot, mem_prep, prog, rec, memory=a.memory_friction == "auto")
     given_mem = {e.joint: e for e in nominal.effects if e.kind == MEMORY}
     rec["memory"] = None
@@ -548,10 +548,10 @@ def main_identify(argv=None) -> int:
 
 
 def _main(a, prog, argv) -> int:
-    from ..model.store import save_model
-    from .full import EXCITATION_FILTER
-    from ..report.identify import write_identify_report
-    from .workflow import regime_errors
+    from urhrc.model.store import save_model
+    from urhrc.identify.full import EXCITATION_FILTER
+    from urhrc.report.identify import write_identify_report
+    from urhrc.identify.workflow import regime_errors
     prog.stage("loading and checking the recordings", announce=False)   # an input error is the only line
     nominal, items, val = _inputs(a, prog)
     for f, ds, kind, joints, loaded in items:
@@ -582,7 +582,7 @@ def _main(a, prog, argv) -> int:
                         for r in rec["effect_rows"]]}
     save_model(rec["robot"], a.out, provenance=prov)
     if rec["method"] == "paper":       # the paper's figures (Figs. 4, 7-9 like); report.md is replaced below
-        from ..report.identify import write_report
+        from urhrc.report.identify import write_report
         write_report(a.out, rec["paper"], {Path(f).stem: ds for f, ds, kind in val if kind != "static"})
     write_identify_report(a.out, nominal, rec, items, val_err, prog.warnings, prov)
     prog.close()
@@ -596,7 +596,7 @@ def _validation_sets(val, unused_static):
     """``(name, dataset)`` to predict: moving recordings one by one; the static ones (each a pose
     held for a while, or a pose set) joined into one set per group, so that their error is over
     all poses rather than one constant per file."""
-    from .. import io
+    from urhrc import io
     out = [(_name(f), ds) for f, ds in val if not _is_static(ds)]
     for group, label in (([(f, ds) for f, ds in val if _is_static(ds)], "validation"),
                          (unused_static, "not fitted")):
@@ -612,7 +612,7 @@ def _validation_sets(val, unused_static):
 
 
 def _is_static(ds):
-    from .workflow import classify
+    from urhrc.identify.workflow import classify
     return classify(ds)[0] == "static"
 
 

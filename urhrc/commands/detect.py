@@ -18,7 +18,7 @@ import numpy as np
 
 
 def detect_parser():
-    from ..cli import ArgumentParser          # one-line errors, exit 2, like every command
+    from urhrc.commands._common import ArgumentParser          # one-line errors, exit 2, like every command
     p = ArgumentParser(prog="urhrc detect", description="contact detection over recordings, scored against labelled events")
     p.add_argument("recordings", nargs="+", metavar="RECORDING",
                    help="UR10e 31-column log, ur_rtde CSV or urhrc .csv/.npz")
@@ -45,13 +45,13 @@ def _fail(msg: str) -> int:
 def _read_gains(path):
     if path is None:
         return {}
-    from ..io.documents import read_json
+    from urhrc.io.documents import read_json
     g = read_json(path, "--gains file", "pass a gains JSON (urhrc.io.gains), or leave --gains out for the paper's")
     return {k: v for k, v in g.items() if not str(k).startswith("_")}
 
 
 def _result_dataset(ds, res, name):
-    from .. import io
+    from urhrc import io
     labels = {"r": res["r"], "contact": res["contact"].astype(bool), "link": res["link"].astype(np.int64),
               "threshold": res["th"], "baseline": res["baseline"], "reason": res["reason"].astype(np.int64)}
     meta = {"source": str(name), "what": "urhrc detect: residual r [N m], contact flag, isolated link (1..n, 0 none)"}
@@ -62,10 +62,10 @@ def main_detect(argv=None) -> int:
     args = detect_parser().parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)
-    from .. import io
-    from ..io.events import read_events
-    from ..runtime.export import StepFileError
-    from . import core
+    from urhrc import io
+    from urhrc.io.events import read_events
+    from urhrc.runtime.export import StepFileError
+    from urhrc.detect import core
     if args.events is not None and len(args.events) != len(args.recordings):
         return _fail(f"--events given {len(args.events)} time(s) for {len(args.recordings)} recording(s); "
                      "fix: one events file per recording, in the same order")
@@ -94,14 +94,14 @@ def main_detect(argv=None) -> int:
             FileNotFoundError) as exc:
         return _fail(str(exc).splitlines()[0])
     out_dir = Path(args.out)
-    from .._progress import Reporter
+    from urhrc._progress import Reporter
     with Reporter("urhrc detect", quiet=args.quiet) as rep:       # the inputs are checked: now the work
         return _detect(args, rep, robot, gains, extra, datasets, events, out_dir)
 
 
 def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
-    from .. import io
-    from . import core, score
+    from urhrc import io
+    from urhrc.detect import core, score
     results, all_eps, recs = [], [], []
     for k, ((path, ds, rate), evs) in enumerate(zip(datasets, events)):
         first = " (the first compiles the step's scan)" if k == 0 else ""
@@ -114,7 +114,7 @@ def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
         io.save(_result_dataset(ds, res, path), out_dir / f"{stem}.detect.csv")
         fig_path = None
         if not args.no_figure:
-            from ..report.detect import save_detection_figure
+            from urhrc.report.detect import save_detection_figure
             fig_path = save_detection_figure(out_dir / f"{stem}.detect.png", ds.t, res, evs,
                                              title=f"{Path(path).name}: robot {robot.name}, {rate:.4g} Hz")
         all_eps += [dict(e, file=str(path)) for e in eps]

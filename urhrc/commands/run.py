@@ -1,4 +1,4 @@
-"""``urhrc export`` and ``urhrc run`` (the lead wires :func:`main_export` / :func:`main_run` into urhrc.cli).
+"""``urhrc run``: the HRC loop on a simulated UR10, a robot through ur_rtde, or a replayed recording.
 
     urhrc export --robot ur10_identified/ --gains gains.json --out step.urhrc [--rate 500]
     urhrc run                                   # export a default step on the fly, simulated UR10
@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from ..cli import ArgumentParser, positive
+from urhrc.commands._common import ArgumentParser, positive
 
 
 def _say(quiet):
@@ -30,7 +30,7 @@ def _say(quiet):
 def _step_header(path) -> dict:
     """The header of a step file, or a one-line StepFileError naming what the path is instead."""
     import zipfile
-    from .export import StepFileError, read_header
+    from urhrc.runtime.export import StepFileError, read_header
     p = str(path)
     if not os.path.exists(p):
         raise StepFileError(f"--step '{p}': no such file; fix: write one with `urhrc export --out {p}`")
@@ -50,7 +50,7 @@ def _step_header(path) -> dict:
 
 def _check_backend_spec(spec):
     """Refuse a --robot that is none of sim, ur_rtde://HOST, replay://FILE (or an existing file)."""
-    from .export import StepFileError
+    from urhrc.runtime.export import StepFileError
     if spec in (None, "sim") or spec.startswith("sim://"):
         return
     if spec.startswith("ur_rtde://"):
@@ -73,40 +73,6 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def export_parser(p=None):
-    p = p or ArgumentParser(prog="urhrc export", description="serialize the compiled HRC step")
-    p.add_argument("--robot", default="ur10", help="robot dir/json (urhrc identify --out) or ur10 / ur10e")
-    p.add_argument("--gains", default=None, help="gains JSON (missing: paper defaults G=3.6, K_r=0.16, r_th=10, K_p=2.3)")
-    p.add_argument("--rate", type=positive(float), default=None,
-                   help="control rate [Hz] (default 125 for ur10, 500 for ur10e)")
-    p.add_argument("--dtype", default="float64", choices=["float64", "float32"])
-    p.add_argument("--out", default="step.urhrc", help="output file")
-    p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
-    return p
-
-
-def main_export(argv=None) -> int:
-    args = export_parser().parse_args(argv)
-    _x64()
-    from .export import StepFileError, export_step, resolve_gains, resolve_robot, save_step
-    from .._progress import Reporter
-    rep = Reporter("urhrc export", quiet=args.quiet)
-    try:
-        robot = resolve_robot(args.robot)
-        gains = resolve_gains(args.gains, robot.n)         # checked before any tracing
-        rate = args.rate or (500.0 if str(robot.name).lower().endswith("e") else 125.0)
-        if os.path.isdir(args.out):
-            raise StepFileError(f"--out {args.out} is a folder; fix: give a file name, e.g. {os.path.join(args.out, 'step.urhrc')}")
-        with rep, rep.stage(f"tracing and compiling the step of '{robot.name}' at {rate:g} Hz ({args.dtype})"):
-            st = export_step(robot, gains, rate, args.dtype)
-        save_step(st, args.out)
-    except (StepFileError, FileNotFoundError, ValueError) as exc:
-        print(f"urhrc export: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.out}: robot {st.header['robot_name']}, {rate:g} Hz, {args.dtype}, sha256 {st.sha256[:16]}")
-    return 0
-
-
 def run_parser(p=None):
     p = p or ArgumentParser(prog="urhrc run", description="run the HRC loop")
     p.add_argument("--step", default=None, help="step file from `urhrc export` (default: export one for the sim)")
@@ -126,7 +92,7 @@ def run_parser(p=None):
 def main_run(argv=None) -> int:
     args = run_parser().parse_args(argv)
     say = _say(args.quiet)
-    from .export import StepFileError
+    from urhrc.runtime.export import StepFileError
     # input mistakes first: one line, exit 2, before JAX starts and before anything is written
     try:
         _check_backend_spec(args.robot)
@@ -136,14 +102,14 @@ def main_run(argv=None) -> int:
     except StepFileError as exc:
         print(f"urhrc run: error: {exc}", file=sys.stderr)
         return 2
-    from .loop import low_latency_jax
+    from urhrc.runtime.loop import low_latency_jax
     low_latency_jax()
     _x64()
-    from .. import _interrupt
-    from .backends import RobotConnectionError, make_backend, probe_controller
-    from .export import export_step, load_step
-    from .loop import Loop
-    from .simbackend import SimBackend
+    from urhrc import _interrupt
+    from urhrc.runtime.backends import RobotConnectionError, make_backend, probe_controller
+    from urhrc.runtime.export import export_step, load_step
+    from urhrc.runtime.loop import Loop
+    from urhrc.runtime.simbackend import SimBackend
     sim = args.robot in (None, "sim")
     backend = loop = None
 
@@ -181,7 +147,7 @@ def main_run(argv=None) -> int:
             backend = make_backend(args.robot, rate, duration=args.duration, realtime=args.realtime,
                                    robot=step.robot, connect_timeout=args.connect_timeout)
             if isinstance(backend, SimBackend):
-                from .export import _robot_matches
+                from urhrc.runtime.export import _robot_matches
                 if _robot_matches(backend.robot, step.header):
                     print(f"note: the step's model ('{step.header['robot_name']}') is not the simulated robot "
                           "(paper_truth with its tool): expect model-error residuals and false contacts; "
@@ -200,7 +166,7 @@ def main_run(argv=None) -> int:
             print(f"urhrc run: error: {exc}", file=sys.stderr)
             return 2
     cu = sorted(s.compute_us[10:]) or [0.0]
-    from .malloc import describe
+    from urhrc.runtime.malloc import describe
     print(f"{s.cycles} cycles in {time.time() - t0:.1f} s wall; compute p50 {cu[len(cu) // 2]:.0f} us, "
           f"p99 {cu[int(0.99 * (len(cu) - 1))]:.0f} us ({describe()})"
           + (f"; STOP: {s.stop_text}" if s.stop_reason else ""))
@@ -229,8 +195,8 @@ def _default_log(out, robot_spec):
 
 
 def _sim_report(backend, log, fig):
-    from .. import io
-    from .simbackend import FIG14_PHASES, phase_summary
+    from urhrc import io
+    from urhrc.runtime.simbackend import FIG14_PHASES, phase_summary
     ds = io.load(log)
     H = backend.arrays()
     lab = ds.labels
@@ -241,7 +207,7 @@ def _sim_report(backend, log, fig):
         if ph:
             print(f"{name:10s} {a:4.0f}-{b:<4.0f}s: EE position change {ph['dp_mm']:5.2f} mm, orientation change "
                   f"{ph['rot_deg']:5.1f} deg, contact {'yes' if ph['contact'] else 'no '}, isolated link {ph['link']}")
-    from ..report.runtime import fig14_figure
+    from urhrc.report.runtime import fig14_figure
     fig14_figure(ds, H, FIG14_PHASES, fig)
     print(f"figure: {fig}")
 

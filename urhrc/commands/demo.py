@@ -70,7 +70,7 @@ def _main(rep, robot_name, duration, rate, print_every):
 
 def main_cli(argv=None) -> int:
     """``urhrc demo [--robot ur10|ur10e] [--duration S]``."""
-    from urhrc.cli import ArgumentParser, positive
+    from urhrc.commands._common import ArgumentParser, positive
     p = ArgumentParser(prog="urhrc demo", description=__doc__)
     p.add_argument("--robot", default="ur10", choices=["ur10", "ur10e"])
     p.add_argument("--duration", type=positive(float), default=40.0, help="trajectory length [s]")

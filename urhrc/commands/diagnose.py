@@ -16,12 +16,12 @@ from pathlib import Path
 
 
 def _robot(arg):
-    from ..model.store import resolve_model
+    from urhrc.model.store import resolve_model
     return resolve_model(arg)
 
 
 def main_diagnose(argv=None) -> int:
-    from ..cli import ArgumentParser, positive
+    from urhrc.commands._common import ArgumentParser, positive
     ap = ArgumentParser(prog="urhrc diagnose", description=__doc__.split("\n")[0])
     ap.add_argument("recording", nargs="+", help="recording file(s) (ur_rtde CSV, UR10e log, .npz)")
     ap.add_argument("--robot", required=True, help="model folder (robot.json [+ effects]) or ur10/ur10e")
@@ -36,10 +36,10 @@ def main_diagnose(argv=None) -> int:
                     help="seconds dropped at both ends of each recording")
     ap.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     a = ap.parse_args(argv)
-    from .. import io
-    from . import add_effect, before_after, diagnose, save_model
-    from ..report.diagnose import before_after_figure, before_after_table, write_diagnosis
-    from ..model.store import effect_from_spec
+    from urhrc import io
+    from urhrc.diagnose import add_effect, before_after, diagnose, save_model
+    from urhrc.report.diagnose import before_after_figure, before_after_table, write_diagnosis
+    from urhrc.model.store import effect_from_spec
     try:                                  # every input checked before anything is computed or written
         model = _robot(a.robot)
         adds = [effect_from_spec(spec) for spec in a.add]
@@ -62,7 +62,7 @@ def main_diagnose(argv=None) -> int:
         names = list(a.recording)
     data = parts[0] if len(parts) == 1 else parts
     report_dir = Path(a.report or a.out or "diagnosis")
-    from .._progress import Reporter
+    from urhrc._progress import Reporter
     with Reporter("urhrc diagnose", quiet=a.quiet) as prog:      # the inputs are checked: now the work
         if a.add:
             new = model

@@ -16,8 +16,8 @@ from __future__ import annotations
 import sys
 import time
 
-from ..cli import ArgumentParser, positive
-from .experiments import EXPERIMENTS
+from urhrc.commands._common import ArgumentParser, positive
+from urhrc.sim.experiments import EXPERIMENTS
 
 
 def build_parser():
@@ -78,8 +78,8 @@ def _options(a):
 def main_simulate(argv=None) -> int:
     a = build_parser().parse_args(argv)
     from pathlib import Path
-    from ..model.effects import make
-    from ..model.store import effect_from_spec, resolve_model
+    from urhrc.model.effects import make
+    from urhrc.model.store import effect_from_spec, resolve_model
     try:
         nominal = resolve_model(a.robot)
         effects = [make(k, j, **p) for k, j, p in (effect_from_spec(s) for s in a.effect)]
@@ -91,10 +91,10 @@ def main_simulate(argv=None) -> int:
     except ValueError as exc:
         print(f"urhrc simulate: error: {exc}", file=sys.stderr)
         return 2
-    from .. import io
-    from .experiments import experiment
-    from .plant import Plant
-    from .truth import paper_truth
+    from urhrc import io
+    from urhrc.sim.experiments import experiment
+    from urhrc.sim.plant import Plant
+    from urhrc.sim.truth import paper_truth
     truth = paper_truth(nominal.rigid(), noise=a.noise, seed=a.truth_seed)
     try:
         truth = truth.replace(robot=truth.robot.with_effects(*effects))
@@ -103,7 +103,7 @@ def main_simulate(argv=None) -> int:
         print(f"urhrc simulate: error: {exc}", file=sys.stderr)
         return 2
     t0 = time.time()
-    from .._progress import Reporter
+    from urhrc._progress import Reporter
     rep = Reporter("urhrc simulate", quiet=a.quiet)
     with rep, rep.stage(f"simulating {a.experiment} on the MuJoCo plant "
                         f"({', '.join(e.describe() for e in effects) or 'no extra effects'}; the first run compiles)"):
