@@ -42,7 +42,7 @@ def main_diagnose(argv=None) -> int:
     from urhrc.model.store import effect_from_spec
     try:                                  # every input checked before anything is computed or written
         model = _robot(a.robot)
-        adds = [effect_from_spec(spec) for spec in a.add]
+        adds = [effect_from_spec(spec, n_joints=model.n) for spec in a.add]
         parts = [io.load(f) for f in a.recording]
     except (ValueError, OSError) as exc:
         print(f"urhrc diagnose: error: {exc}", file=sys.stderr)

@@ -82,7 +82,7 @@ def main_simulate(argv=None) -> int:
     from urhrc.model.store import effect_from_spec, resolve_model
     try:
         nominal = resolve_model(a.robot)
-        effects = [make(k, j, **p) for k, j, p in (effect_from_spec(s) for s in a.effect)]
+        effects = [make(k, j, **p) for k, j, p in (effect_from_spec(s, n_joints=nominal.n) for s in a.effect)]
         opts = _options(a)
         if Path(a.out).suffix.lower() not in (".csv", ".npz"):
             raise ValueError(f"--out {a.out!r}: give a .csv or .npz file name")

@@ -169,9 +169,10 @@ def resolve_model(spec) -> Robot:
     return load_model(s)
 
 
-def effect_from_spec(spec: str, fixed_only: bool = False):
-    """What a user types for an effect, ``KIND[:joint=J][,NAME=VALUE...]`` (joint 1-based; omit
-    it for kinds on all joints), as ``(kind, 0-based joint or -1, {name: value})``.
+def effect_from_spec(spec: str, fixed_only: bool = False, n_joints: int = 6):
+    """What a user types for an effect, ``KIND[:joint=J][,NAME=VALUE...]`` (joint 1-based, in
+    1..``n_joints``; omit it for kinds on all joints), as ``(kind, 0-based joint or -1, {name: value})``.
+    Every command that takes an effect spec (simulate, tune, diagnose) validates it here.
 
     Raises:
       ValueError with one line naming the bad part and the accepted form.
@@ -195,6 +196,8 @@ def effect_from_spec(spec: str, fixed_only: bool = False):
         except ValueError:
             raise ValueError(f"effect {spec!r}: {k}={v!r} is not a number") from None
         if k == "joint":
+            if val != int(val):
+                raise ValueError(f"effect {spec!r}: joint={v.strip()} is not a whole number; give joint=1..{n_joints}")
             joint = int(val)
         elif k in t.param_names:
             params[k] = val
@@ -207,4 +210,7 @@ def effect_from_spec(spec: str, fixed_only: bool = False):
         return kind, -1, params
     if joint is None:
         raise ValueError(f"effect {spec!r}: {kind} acts on one joint; add :joint=J (1-based)")
+    if not 1 <= joint <= n_joints:
+        raise ValueError(f"effect {spec!r}: joint={joint} is out of range; the robot has joints 1..{n_joints} "
+                         f"(1-based)")
     return kind, joint - 1, params
