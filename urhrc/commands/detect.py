@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
+
+from urhrc.commands._common import reader_warnings
 
 
 def detect_parser():
@@ -81,8 +82,7 @@ def main_detect(argv=None) -> int:
         for k, path in enumerate(args.recordings):
             if not Path(path).exists():
                 raise ValueError(f"no such recording '{path}'; fix: check the path (a CSV or a urhrc log)")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            with reader_warnings("urhrc detect"):      # a dropped row is said, never silent
                 ds = io.load(path)
             if ds.n_joints != robot.n:
                 raise ValueError(f"'{path}' has {ds.n_joints} joints, robot '{robot.name}' has {robot.n}; "

@@ -21,7 +21,7 @@ def _robot(arg):
 
 
 def main_diagnose(argv=None) -> int:
-    from urhrc.commands._common import ArgumentParser, positive
+    from urhrc.commands._common import ArgumentParser, positive, reader_warnings
     ap = ArgumentParser(prog="urhrc diagnose", description=__doc__.split("\n")[0])
     ap.add_argument("recording", nargs="+", help="recording file(s) (ur_rtde CSV, UR10e log, .npz)")
     ap.add_argument("--robot", required=True, help="model folder (robot.json [+ effects]) or ur10/ur10e")
@@ -43,7 +43,8 @@ def main_diagnose(argv=None) -> int:
     try:                                  # every input checked before anything is computed or written
         model = _robot(a.robot)
         adds = [effect_from_spec(spec, n_joints=model.n) for spec in a.add]
-        parts = [io.load(f) for f in a.recording]
+        with reader_warnings("urhrc diagnose"):       # a dropped row is said, never silent
+            parts = [io.load(f) for f in a.recording]
     except (ValueError, OSError) as exc:
         print(f"urhrc diagnose: error: {exc}", file=sys.stderr)
         return 2

@@ -42,9 +42,9 @@ import json
 import sys
 import threading
 import time
-import warnings
 from pathlib import Path
 
+from urhrc.commands._common import reader_warnings
 from urhrc.identify.errors import IdentificationError
 
 __all__ = ["main_identify", "build_parser"]
@@ -184,14 +184,11 @@ def _load(path, flag, prog):
     if not p.exists():
         raise _InputError(f"{flag} {path!r}: no such file; fix: check the path (globs are expanded)")
     _sniff(p, flag)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with reader_warnings("urhrc identify"):          # a dropped row is said, never silent (even --quiet)
         try:
             ds = io.load(p)
         except (io.DataFileError, io.DatasetError, ValueError, OSError) as exc:
             raise _InputError(f"{flag} {path!r}: {_one_line(exc)}") from None
-    for w in caught:
-        prog.info(f"note: {_one_line(w.message)}")
     return ds
 
 

@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from urhrc.commands._common import ArgumentParser, positive
+from urhrc.commands._common import ArgumentParser, positive, reader_warnings
 
 
 def _say(quiet):
@@ -144,8 +144,9 @@ def main_run(argv=None) -> int:
                 probe_controller(args.robot[len("ur_rtde://"):], args.connect_timeout)
             say(f"urhrc run: loading and compiling the step {args.step} ({rate:g} Hz)")
             step = load_step(args.step, rate=rate)
-            backend = make_backend(args.robot, rate, duration=args.duration, realtime=args.realtime,
-                                   robot=step.robot, connect_timeout=args.connect_timeout)
+            with reader_warnings("urhrc run"):       # replay: a dropped row is said in one line
+                backend = make_backend(args.robot, rate, duration=args.duration, realtime=args.realtime,
+                                       robot=step.robot, connect_timeout=args.connect_timeout)
             if isinstance(backend, SimBackend):
                 from urhrc.runtime.export import _robot_matches
                 if _robot_matches(backend.robot, step.header):

@@ -355,8 +355,9 @@ def read_csv(path, *, robot=None, on_nonfinite="error", check_units=True, zero_t
             toks = toks[:-1]
         if len(toks) != ncol:
             if i == len(body) - 1 and len(toks) < ncol:
-                warnings.warn(f"{path}: last line {ln} has {len(toks)} of {ncol} fields (recording "
-                              "cut off?); dropped it", DataFileWarning, stacklevel=3)
+                warnings.warn(f"{path}: last line {ln} (data row {i + 1}) has {len(toks)} of {ncol} fields "
+                              f"(recording cut off?); left out of what is read, {i} complete rows kept "
+                              "(the file is unchanged)", DataFileWarning, stacklevel=3)
                 meta_extra["truncated_rows_dropped"] = 1
                 break
             raise DataFileError(f"line has {len(toks)} fields, expected {ncol}", path, row=i, line=ln,
