@@ -54,8 +54,11 @@ def _check_backend_spec(spec):
     if spec in (None, "sim") or spec.startswith("sim://"):
         return
     if spec.startswith("ur_rtde://"):
-        if not spec[len("ur_rtde://"):]:
-            raise StepFileError("--robot ur_rtde://: give the controller's host, e.g. ur_rtde://192.168.1.10")
+        from urhrc.runtime.backends import rtde_host
+        try:
+            rtde_host(spec)                      # ur_rtde://HOST:PORT is refused (ur_rtde takes no port)
+        except ValueError as exc:
+            raise StepFileError(str(exc)) from None
         return
     if spec.startswith("replay://"):
         f = spec[len("replay://"):]
@@ -106,7 +109,7 @@ def main_run(argv=None) -> int:
     low_latency_jax()
     _x64()
     from urhrc import _interrupt
-    from urhrc.runtime.backends import RobotConnectionError, make_backend, probe_controller
+    from urhrc.runtime.backends import RobotConnectionError, make_backend, probe_controller, rtde_host
     from urhrc.runtime.export import export_step, load_step
     from urhrc.runtime.loop import Loop
     from urhrc.runtime.simbackend import SimBackend
@@ -141,7 +144,7 @@ def main_run(argv=None) -> int:
             if args.robot.startswith("ur_rtde://"):
                 # fail fast, before seconds of loading the step, and before ur_rtde touches the robot
                 # (at most --connect-timeout s, silent: a refusal stays one line)
-                probe_controller(args.robot[len("ur_rtde://"):], args.connect_timeout)
+                probe_controller(rtde_host(args.robot), args.connect_timeout)
             say(f"urhrc run: loading and compiling the step {args.step} ({rate:g} Hz)")
             step = load_step(args.step, rate=rate)
             with reader_warnings("urhrc run"):       # replay: a dropped row is said in one line

@@ -518,6 +518,34 @@ class ReplayBackend:
         pass
 
 
+def rtde_host(spec: str) -> str:
+    """The host of ``ur_rtde://HOST`` (an IP address, a name, or ``[IPv6]``).
+
+    ur_rtde connects to the controller's fixed ports (RTDE 30004, dashboard 29999, script 30003:
+    its ``RTDEReceiveInterface(hostname, frequency, ...)`` and ``RTDEControlInterface`` take no
+    RTDE port), so a ``HOST:PORT`` is refused rather than read as a host name.
+
+    Raises:
+      ValueError: one line naming the spec and the fix.
+    """
+    host = spec[len("ur_rtde://"):] if spec.startswith("ur_rtde://") else spec
+    if not host:
+        raise ValueError("--robot ur_rtde://: give the controller's host, e.g. ur_rtde://192.168.1.10")
+    bracket = host.startswith("[")
+    port = None
+    if bracket and "]:" in host:
+        host, port = host[1:].split("]:", 1)
+    elif bracket:
+        host = host.strip("[]")
+    elif host.count(":") == 1:                      # HOST:PORT (an unbracketed IPv6 has several colons)
+        host, port = host.split(":")
+    if port is not None:
+        raise ValueError(f"--robot {spec}: ur_rtde takes no port (it uses the controller's fixed ports: RTDE "
+                         f"{RTDE_PORT}, dashboard {DASHBOARD_PORT}, script {SCRIPT_PORT}); fix: give the host "
+                         f"alone, ur_rtde://{host or '<robot ip>'} (a simulator must publish those same ports)")
+    return host
+
+
 def make_backend(spec: str | None, rate: float, **kw):
     """``None``/``"sim"`` -> SimBackend; ``"ur_rtde://HOST"`` -> RTDEBackend; ``"replay://PATH"``
     or an existing file path -> ReplayBackend."""
@@ -525,7 +553,7 @@ def make_backend(spec: str | None, rate: float, **kw):
     if spec is None or spec == "sim" or spec.startswith("sim://"):
         return SimBackend(rate=rate, **{k: v for k, v in kw.items() if k in ("duration", "realtime", "seed", "noise")})
     if spec.startswith("ur_rtde://"):
-        return RTDEBackend(spec[len("ur_rtde://"):], rate=rate, robot=kw.get("robot"),
+        return RTDEBackend(rtde_host(spec), rate=rate, robot=kw.get("robot"),
                            connect_timeout=kw.get("connect_timeout") or CONNECT_TIMEOUT)
     if spec.startswith("replay://"):
         return ReplayBackend(spec[len("replay://"):], rate=rate)
