@@ -41,7 +41,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -225,8 +224,17 @@ def _split(line: str, delim: str | None) -> list[str]:
 
 
 def _atomic_write(path: Path, writer):
+    """Write through a temporary file in the same folder, renamed over ``path``. The temporary is
+    created with mode 0666 less the umask, as ``open`` would (``tempfile.mkstemp`` gives 0600: a
+    recording others could not read)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    while True:
+        tmp = str(path.parent / f"{path.name}.{os.urandom(4).hex()}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, "wb") as fh:
             writer(fh)
