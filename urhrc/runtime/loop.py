@@ -82,6 +82,9 @@ def precise_sleep_until(t_target, clock=time.perf_counter, spin_s: float = 0.000
             time.sleep(rem - spin_s)
 
 
+WARM_UP_CALLS = 3      #: discarded step calls in :meth:`Loop.start`, before the first timed cycle
+
+
 class Loop:
     """Run a :class:`~urhrc.runtime.export.CompiledStep` against a backend.
 
@@ -133,10 +136,12 @@ class Loop:
 
     # -- set-up
     def start(self, meas0, tare=None):
-        """Initialise the step from the first measurement (``tare``: F/T reading at rest, default meas0's)."""
+        """Initialise the step from the first measurement (``tare``: F/T reading at rest, default meas0's)
+        and warm it up (:meth:`warm_up`) before any cycle is timed."""
         w0 = np.asarray(meas0.wrench if tare is None else tare, float)
         self.state = self.step.init(np.asarray(meas0.q, float), np.asarray(meas0.qd, float), w0,
                                     float(np.asarray(meas0.t)))
+        self.warm_up(meas0)
         self.prev = np.zeros(self.n)
         self.stopped, self.stop_reason, self.cycles, self._overruns, self._last_tick = False, 0, 0, 0, None
         self._announce = False
@@ -152,6 +157,16 @@ class Loop:
                                       fsync_every=self._fsync)
             if self.log is not None:
                 self.log.row(meas0, {}, np.zeros(self.n), sf.INIT, False)
+
+    def warm_up(self, meas, calls: int = WARM_UP_CALLS):
+        """Call the step ``calls`` times on ``meas`` from the current state, results discarded (the
+        step is pure: the state is unchanged). Its first calls compile and load it (911 ms on the
+        development VM, against ~0.1 ms a cycle); done here, before a paced loop starts its clock,
+        they are not counted as cycle overruns."""
+        buf = self.step.pack(meas, None, out=np.empty_like(self._buf))
+        for _ in range(int(calls)):
+            _, out = self.step.update(self.state, buf)
+            np.asarray(out)                  # wait for it (an asynchronous dispatch would hide the cost)
 
     def stop(self, reason: int = sf.USER_STOP):
         """Latch a stop (the next ticks ramp the command to zero)."""
