@@ -102,6 +102,11 @@ class Robot:
       friction: :class:`Friction` of eq. (23).
       drive_gain: (n,) current-to-torque gains K of eq. (6) [N m / A].
       armature: (n,) reflected rotor inertia added to diag(M) [kg m^2] (0 for the paper's model).
+        An identified value may be negative (``data/models/ur10e_full``: -0.725 on joint 1): data
+        fix only the sums on M's diagonal, armature plus the link inertias about that axis, so
+        the fit may move inertia between them; what must hold is M(q) positive definite, which
+        a negative mass breaks for every motion and a negative armature need not (checked for
+        ur10e_full against pinocchio in tests/model/test_robot_armature.py). Not refused.
       gravity: (3,) gravity acceleration in the world frame [m/s^2], (0, 0, -9.81) on a table.
       base: (4, 4) pose of DH frame 0 in the world frame (identity for a UR on a table; a
         URDF's root frame can differ from DH frame 0 by a constant transform).
@@ -219,6 +224,7 @@ def validate(robot: Robot, n_joints: int | None = None) -> Robot:
             raise RobotDescriptionError(f"robot.payload.{name} has shape {v.shape}; expected {shape}")
         if not np.all(np.isfinite(v)):
             raise RobotDescriptionError(f"robot.payload.{name} contains non-finite values: {v}")
+    # (a negative armature is allowed: see the Robot docstring)
     if np.any(np.asarray(robot.mass) < 0) or float(np.asarray(p.mass)) < 0:
         raise RobotDescriptionError("link or payload masses must be >= 0 [kg]")
     if np.any(np.asarray(robot.drive_gain) <= 0):
