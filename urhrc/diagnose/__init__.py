@@ -162,8 +162,11 @@ def diagnose(model, data, effects=None, max_effects: int = 3, kinds=None, n_bloc
         if f.confidence == "low":
             warns.append(f"cannot tell {_n(f.kind)} on {f.where} from {f.runner_up} on these recordings; "
                          f"to tell them apart: {f.hint}")
+    # the 8 best-scoring candidates rejected on the first step's error, less any that a later step
+    # (with the first findings taken out of the error) accepted: a finding is never also rejected
+    found = {st["best"].candidate.label() for st in steps if st["best"] is not None}
     rejected = []
-    for f in [f for f in steps[0]["fits"] if f.rejected][:8]:      # the 8 best-scoring rejected ones
+    for f in [f for f in steps[0]["fits"] if f.rejected and f.candidate.label() not in found][:8]:
         J = list(range(ctxs[0].n)) if f.candidate.joint < 0 else [f.candidate.joint]
         what = "; ".join(f"{nm} (joint {J[k] + 1}: RMS error {b:.3f} -> {a:.3f} A, noise {s:.3f} A)"
                          for (nm, k, b, a, s) in f.rejected)
