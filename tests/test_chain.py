@@ -138,7 +138,7 @@ def test_replay_of_a_cut_recording_says_the_dropped_row(chain, tmp_path, capsys)
 # first finding, the number rejected, fh and delta (fitted by diagnose --add) and the m2 residual.
 # About 15 min on 2 cores (tune is most of it).
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = next(p for p in Path(__file__).resolve().parents if (p / "README.md").is_file())    # tests/ or tests/e2e/
 TOL = {"ratio": 0.05, "points": 3.0, "fh": 0.02, "delta_mrad": 0.2, "residual": 0.05}
 WORDS = {w: k for k, w in enumerate("zero one two three four five six seven eight nine ten".split())}
 

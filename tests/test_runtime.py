@@ -22,6 +22,7 @@ from urhrc import io  # noqa: E402
 from urhrc.runtime import (Loop, ReplayBackend, RTDEBackend, Safety, SimBackend, StepFileError,  # noqa: E402
                            export_step, fig14_session, load_step, phase_summary, save_step)
 from urhrc.runtime import safety as sf  # noqa: E402
+from urhrc.runtime.loop import WARM_UP_CALLS  # noqa: E402
 from urhrc.runtime.export import flat_functions  # noqa: E402
 
 RATE = 500.0
@@ -595,7 +596,8 @@ def test_prewarm_calls_change_no_command(sim_step):
     s0, c0, r0, x0, n0 = run(0.0)
     s1, c1, r1, x1, n1 = run(150.0)
     assert s0.cycles == s1.cycles == 149 and s0.stop_reason == s1.stop_reason == 0   # 0.3 s at 500 Hz
-    assert len(n0) == s0.cycles and len(n1) == 2 * s1.cycles           # one pre-warm per period
+    w = WARM_UP_CALLS                                                   # Loop.start's warm-up, before the clock
+    assert len(n0) == s0.cycles + w and len(n1) == 2 * s1.cycles + w     # one pre-warm per period
     np.testing.assert_array_equal(c0, c1)
     np.testing.assert_array_equal(r0, r1)
     np.testing.assert_array_equal(x0, x1)
