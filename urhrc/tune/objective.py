@@ -318,21 +318,28 @@ class TickWeights(NamedTuple):
 
 
 def tick_weights(prob: Problem, traces, scen: Scenario, grace: float = 0.5) -> TickWeights:
-    """Weights from the labels (numpy, host): see the module docstring."""
+    """Weights from the labels, computed where the traces are (on the GPU after an MJX rollout):
+    see the module docstring. One jitted program per (problem, grace); no host round trip."""
     lab = traces.labels
-    contact = np.asarray(lab.contact, bool)
-    B, T = contact.shape
-    tc = np.abs(np.asarray(lab.tau_c)).max(-1)
-    det = contact & (tc > prob.tau_floor)
-    # contact-free: not within an episode or `grace` seconds after it; skip the first 0.1 s
-    from .metrics import busy_mask
-    busy = busy_mask(contact, int(round(grace * prob.rate)))
-    free = ~busy
-    free[:, : int(round(0.1 * prob.rate)) + 1] = False
-    hold = (np.asarray(scen.motion) == HOLD)[:, None]
-    return TickWeights(det=det.astype(float), free=free.astype(float),
-                       push=(det & hold).astype(float), still=(free & hold).astype(float),
-                       link=np.asarray(lab.link, np.int32))
+    f = _weights_fn(prob.tau_floor, int(round(grace * prob.rate)), int(round(0.1 * prob.rate)) + 1)
+    return f(lab.contact, lab.tau_c, lab.link, scen.motion)
+
+
+@functools.lru_cache(maxsize=16)
+def _weights_fn(tau_floor: float, grace_ticks: int, skip_ticks: int):
+    def weights(contact, tau_c, link, motion):
+        contact = jnp.asarray(contact, bool)
+        T = contact.shape[1]
+        t = jnp.arange(T, dtype=jnp.int32)
+        # the last contact tick at or before t (a large negative number before the first one)
+        last = jax.lax.cummax(jnp.where(contact, t[None], jnp.int32(-(2 ** 30))), axis=1)
+        busy = contact | ((t[None] - last) <= grace_ticks)      # within an episode or grace after it
+        free = ~busy & (t[None] >= skip_ticks)                    # and not the first 0.1 s
+        det = contact & (jnp.max(jnp.abs(tau_c), -1) > tau_floor)
+        hold = (jnp.asarray(motion) == HOLD)[:, None]
+        return TickWeights(det=det, free=free, push=det & hold, still=free & hold,
+                           link=jnp.asarray(link, jnp.int32))
+    return jax.jit(weights)
 
 
 def replay_row(step, params, meas, q0, qd0, w, v_push, unroll: int = 1, w0=None):
@@ -394,14 +401,28 @@ class ReplayData(NamedTuple):
 
 
 def replay_data(prob: Problem, traces, scen: Scenario, grace: float = 0.5) -> ReplayData:
-    w = tick_weights(prob, traces, scen, grace)
+    """What the replay needs, built on the device that holds the traces (jitted; no host copy)."""
     dtype = jnp.asarray(scen.ref_c).dtype
+    w = tick_weights(prob, traces, scen, grace)
+    w = TickWeights(*(x.astype(dtype) for x in w[:4]), link=w.link)
     q0 = jnp.asarray(scen.q0)
-    p_d = jax.vmap(lambda q: flange_pose(prob.model, q)[:3, 3])(q0).astype(dtype)
-    w = TickWeights(*(jnp.asarray(x, dtype) for x in w[:4]), link=jnp.asarray(w.link))
+    p_d, w0 = _start_fn(prob)(q0)
     meas = jax.tree_util.tree_map(jnp.asarray, traces.meas)
-    w0 = None if prob.tare is None else jax.vmap(prob.tare)(q0)
-    return ReplayData(meas=meas, q0=q0, qd0=jnp.asarray(scen.qd0), w=w, p_d=p_d, w0=w0)
+    return ReplayData(meas=meas, q0=q0, qd0=jnp.asarray(scen.qd0), w=w, p_d=p_d.astype(dtype), w0=w0)
+
+
+_START: dict = {}
+
+
+def _start_fn(prob: Problem):
+    """Jitted ``q0 (B, 6) -> (p_d (B, 3), w0 (B, 6) or None)``: the start flange positions and the F/T
+    readings the step tares on, cached per problem (an eager vmap re-traced them every resync)."""
+    if id(prob) not in _START:
+        def start(q0):
+            p_d = jax.vmap(lambda q: flange_pose(prob.model, q)[:3, 3])(q0)
+            return p_d, (None if prob.tare is None else jax.vmap(prob.tare)(q0))
+        _START[id(prob)] = (prob, jax.jit(start))          # keep prob alive: id() stays unique
+    return _START[id(prob)][1]
 
 
 def replay_sums(prob: Problem, params, data: ReplayData):

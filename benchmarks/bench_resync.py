@@ -1,0 +1,111 @@
+"""Where a tuning resync's time goes: the closed-loop rollout, building the replay data, the replay.
+
+A resync of ``urhrc.tune.optimize.tune`` is one closed-loop rollout with the current gains
+(``objective.closed_loop``: MJX on a GPU, MuJoCo C on the CPU) and the replay data built from its
+traces (``objective.replay_data``: the surrogate's tick weights from the labels, the start flange
+positions, the tare readings). This script times each part, warm (second call), on one scenario
+set, and in the same run the former way of building the replay data (the labels copied to the
+host, the weights made with numpy, then copied back; the start poses by an eager ``vmap``), so
+the change is measured on the same machine and the same traces.
+
+Usage::
+
+    python benchmarks/bench_resync.py                                   # CPU: 16 x 4 s at 125 Hz, MuJoCo C
+    python benchmarks/bench_resync.py --scenarios 4096 --duration 10 --rate 500   # the GPU size (MJX)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from _util import ratio as _x  # noqa: E402
+from urhrc import sim  # noqa: E402
+from urhrc.model.kinematics import flange_pose  # noqa: E402
+from urhrc.sim.scenarios import HOLD  # noqa: E402
+from urhrc.tune import objective as ob  # noqa: E402
+from urhrc.tune.gains import paper_gains  # noqa: E402
+from urhrc.tune.metrics import busy_mask  # noqa: E402
+from urhrc.tune.optimize import loss_fn, params_from_theta, theta_from_gains  # noqa: E402
+
+
+def _old_replay_data(prob, traces, scen, grace=0.5):
+    """The former host path (numpy weights, eager vmaps), for the same-run comparison."""
+    lab = traces.labels
+    contact = np.asarray(lab.contact, bool)
+    tc = np.abs(np.asarray(lab.tau_c)).max(-1)
+    det = contact & (tc > prob.tau_floor)
+    free = ~busy_mask(contact, int(round(grace * prob.rate)))
+    free[:, : int(round(0.1 * prob.rate)) + 1] = False
+    hold = (np.asarray(scen.motion) == HOLD)[:, None]
+    dtype = jnp.asarray(scen.ref_c).dtype
+    w = ob.TickWeights(*(jnp.asarray(x, dtype) for x in (det, free, det & hold, free & hold)),
+                       link=jnp.asarray(np.asarray(lab.link, np.int32)))
+    q0 = jnp.asarray(scen.q0)
+    p_d = jax.vmap(lambda q: flange_pose(prob.model, q)[:3, 3])(q0).astype(dtype)
+    w0 = None if prob.tare is None else jax.vmap(prob.tare)(q0)
+    return ob.ReplayData(meas=jax.tree_util.tree_map(jnp.asarray, traces.meas), q0=q0,
+                         qd0=jnp.asarray(scen.qd0), w=w, p_d=p_d, w0=w0)
+
+
+def _timed(f, reps=2):
+    """(first call s, best warm call s, result)."""
+    t0 = time.perf_counter()
+    r = jax.block_until_ready(f())
+    first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        r = jax.block_until_ready(f())
+        best = min(best, time.perf_counter() - t0)
+    return first, best, r
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--scenarios", type=int, default=16)
+    p.add_argument("--duration", type=float, default=4.0)
+    p.add_argument("--rate", type=float, default=125.0)
+    p.add_argument("--backend", default=None, choices=["mjx", "mujoco"])
+    a = p.parse_args(argv)
+    dev = jax.devices()[0]
+    backend = a.backend or ("mjx" if dev.platform == "gpu" else "mujoco")
+    prob = ob.problem("identified", rate=a.rate)
+    scen = sim.scenarios(jax.random.key(0), n=a.scenarios, duration=a.duration)
+    base = paper_gains()
+    params = params_from_theta(prob, theta_from_gains(base), base)
+    ticks = a.scenarios * int(round(a.duration * a.rate))
+    dtype = jnp.asarray(scen.ref_c).dtype
+    print(f"# bench_resync: device {dev.device_kind} ({dev.platform}), backend {backend}, "
+          f"{a.scenarios} scenarios x {a.duration:g} s at {a.rate:g} Hz ({ticks:.3g} row-ticks), {dtype}",
+          flush=True)
+    print("| part | first call [s] | warm [s] | note |\n|---|---:|---:|---|", flush=True)
+
+    def row(name, first, warm, note=""):
+        print(f"| {name} | {first:.3f} | {warm:.3f} | {note} |", flush=True)
+
+    f_roll, w_roll, tr = _timed(lambda: ob.closed_loop(prob, scen, params, backend=backend), reps=1)
+    row("closed-loop rollout", f_roll, w_roll, f"{ticks / w_roll:.3g} row-ticks/s warm")
+    f_new, w_new, data = _timed(lambda: ob.replay_data(prob, tr, scen))
+    row("replay data, device (now)", f_new, w_new)
+    f_old, w_old, data_old = _timed(lambda: _old_replay_data(prob, tr, scen))
+    row("replay data, host (before)", f_old, w_old, f"now {_x(w_old / max(w_new, 1e-9))} faster")
+    same = all(bool(jnp.all(x == y)) for x, y in zip(jax.tree_util.tree_leaves(data.w),
+                                                       jax.tree_util.tree_leaves(data_old.w)))
+    vg = jax.jit(jax.value_and_grad(loss_fn(prob, base)))
+    theta = theta_from_gains(base)
+    f_vg, w_vg, _ = _timed(lambda: vg(theta, data))
+    row("replay value+grad (one iteration)", f_vg, w_vg, f"{ticks / w_vg:.3g} row-ticks/s with gradients")
+    resync = w_roll + w_new
+    print(f"\nwarm resync = rollout + replay data: {resync:.3f} s = {resync / w_roll:.2f}x the rollout "
+          f"(before: {(w_roll + w_old) / w_roll:.2f}x); device weights equal the host ones: {same}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
