@@ -25,7 +25,7 @@ from urhrc.runtime import safety as sf  # noqa: E402
 from urhrc.runtime.export import flat_functions  # noqa: E402
 
 RATE = 500.0
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")

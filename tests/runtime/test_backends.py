@@ -26,7 +26,7 @@ from urhrc.runtime import safety as sf
 from urhrc.runtime.backends import ConnectionLost, RobotConnectionError, RTDEBackend, probe_controller
 
 HOST = "127.0.0.1"
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 V_REQUEST = b"\x00\x05V\x00\x02"        # RTDE_REQUEST_PROTOCOL_VERSION: size 5, type 'V' (86), version 2
 
 

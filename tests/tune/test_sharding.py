@@ -26,7 +26,7 @@ from urhrc.tune import objective as ob  # noqa: E402
 from urhrc.tune import optimize as opt  # noqa: E402
 from urhrc.tune import sharding as sh  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 CHILD = textwrap.dedent("""
     import os, sys, pickle
