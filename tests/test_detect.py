@@ -16,7 +16,8 @@ import pytest
 from urhrc import io
 from urhrc.detect import core, score
 from urhrc.detect.synthetic import contact_torque, plant_push
-from urhrc.hrc.detection import check_detection_gains, detection_init, detection_params, detection_update
+from urhrc.hrc.detection import detection_init, detection_params, detection_update
+from urhrc.hrc.gains import check_detection_gains
 from urhrc.io.events import read_events
 
 from detect_harness import GAINS, LABELS, MODEL, PUSH, Q0, RATE, _gains_file, at_rest, detect, real_model
@@ -186,7 +187,7 @@ def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # three comp
     import jax
     from urhrc.hrc import Measurement
     from urhrc.model import effects as fx
-    from urhrc.runtime.export import build_hrc_step
+    from urhrc.hrc.gains import build_step
     rob = robot.replace(effects=(fx.make("memory_friction", joint=1, fh=0.6, delta=0.002, alpha=40.0),
                                  fx.make("backlash", joint=3, fb=0.3, beta=0.003, alpha=40.0)))
     assert fx.has_state(rob)
@@ -200,7 +201,7 @@ def test_scan_with_memory_friction_equals_the_step_ticked(robot):   # three comp
     a = _rejections(dict(q=q, qd=qd, current=cur, wrench=np.zeros((L, 6)), t=t))
     r_, g_, e_ = core.resolve(rob, _gains_file())
     out = jax.jit(core.replay_function(r_, g_, RATE, e_))(*[a[k] for k in ("q", "qd", "current", "wrench", "t")])
-    step, _ = build_hrc_step(r_, g_, RATE)
+    step = build_step(r_, g_, RATE)
     params = core.step_params(step, g_, e_, 6)
     upd = jax.jit(lambda s, m: step.update(s, m, params, now=m.t))
     init = jax.jit(lambda q0, qd0, t0, w0: step.init(q0, qd0, t0=t0, wrench=w0[None, :], params=params))

@@ -76,7 +76,7 @@ def main_detect(argv=None) -> int:
             return _fail(f"{name} must be a fraction in [0, 1], got {v:g}")
     try:
         robot, gains, extra = core.resolve(args.robot, _read_gains(args.gains))
-        core.detection_params_from_gains({**gains, **extra}, robot.n)      # check the extra keys now
+        core.gains_params({**gains, **extra}, robot.n)      # check the extra keys now
         datasets, events = [], []
         for k, path in enumerate(args.recordings):
             if not Path(path).exists():

@@ -4,11 +4,10 @@
 
     run(q (N, n), qd (N, n), current (N, n), wrench (N, 6), t (N,)) -> dict of (N, ...) arrays
 
-that initialises the step of :func:`urhrc.runtime.export.build_hrc_step` on row 0 (tare on
+that initialises the step of :func:`urhrc.hrc.gains.build_step` on row 0 (tare on
 row 0's wrench, like ``urhrc run``) and applies its ``update`` to rows 1..N-1; row 0 reports the
 initial state (r = 0, no contact). The step is exactly the one ``urhrc export`` compiles, with
-its detection parameters built from the same gains by
-:func:`urhrc.hrc.detection.detection_params_from_gains` (as ``build_hrc_step`` does).
+its parameters :func:`urhrc.hrc.gains.step_params` of the same gains.
 
 The update is evaluated re-arranged, with the step's own functions, in two parts:
 
@@ -39,7 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from ..hrc.detection import DETECTION_GAINS, detection_params_from_gains  # noqa: F401 (re-exported)
+from ..hrc.gains import build_step
+from ..hrc.gains import step_params as gains_params
 
 
 class DetectInputError(ValueError):
@@ -47,16 +47,9 @@ class DetectInputError(ValueError):
 
 
 def split_gains(gains: dict | None) -> tuple[dict, dict]:
-    """``(schema_gains, detector_extras)``: keys ``GAINS_SCHEMA`` knows vs. the detector's extra keys.
-
-    The extra keys are detector settings (:data:`~urhrc.hrc.detection.DETECTION_GAINS`) that the
-    gains schema does not hold (none since the schema took them all in); anything else goes to
-    ``resolve_gains`` (which refuses unknown keys).
-    """
-    from ..runtime.export import GAINS_SCHEMA
-    g = dict(gains or {})
-    extra = {k: g.pop(k) for k in list(g) if k in DETECTION_GAINS and k not in GAINS_SCHEMA}
-    return g, extra
+    """``(gains, {})``: the gains schema (:data:`urhrc.hrc.gains.SCHEMA`) holds every detector key, so
+    nothing is left over (kept for callers that pass ``extra`` on)."""
+    return dict(gains or {}), {}
 
 
 def resolve(robot, gains) -> tuple[Any, dict, dict]:
@@ -70,9 +63,9 @@ def resolve(robot, gains) -> tuple[Any, dict, dict]:
 
 
 def step_params(step, gains: dict, extra: dict, n: int):
-    """The step's :class:`~urhrc.hrc.step.HRCParams` with the detection part built from all gains."""
-    det = detection_params_from_gains({**gains, **extra}, n)
-    return step.params._replace(detection=det)
+    """The step's :class:`~urhrc.hrc.step.HRCParams` of ``gains`` (+ ``extra`` keys of the schema):
+    :func:`urhrc.hrc.gains.step_params`."""
+    return gains_params({**gains, **(extra or {})}, n)
 
 
 #: rows per vmapped block of the state-free part; iterations unrolled per step of the lean scan
@@ -100,7 +93,7 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
 
     Args:
       robot: :class:`urhrc.Robot`. gains: resolved (``resolve_gains``). rate: [Hz].
-      extra: detector keys beyond ``GAINS_SCHEMA`` (:func:`split_gains`).
+      extra: further gains keys (:func:`split_gains`; none left since the schema holds them all).
 
     Returns:
       ``run(q, qd, current, wrench, t, params=None)`` (``params``: an
@@ -119,13 +112,13 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
     from ..hrc.step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
     from ..model import effects as fx
     from ..model.small import mv
-    from ..runtime.export import build_hrc_step
-    step, robot_m = build_hrc_step(robot, gains, rate)
+    step = build_step(robot, gains, rate)
+    robot_m = step.robot
     n = robot.n
     params0 = step_params(step, gains, extra or {}, n)
     has_bias = gains["ft_bias"] is not None
     method = gains["method"]
-    dt_nom, max_age, max_gap = 1.0 / float(rate), gains["max_age"], gains["max_gap"]   # as build_hrc_step
+    dt_nom, max_age, max_gap = 1.0 / float(rate), gains["max_age"], gains["max_gap"]   # as build_step
     stateful = fx.has_state(robot_m)          # static: effect states (memory friction) go into the scan
     K = np.asarray(robot_m.drive_gain)
 
@@ -209,8 +202,8 @@ def replay_function_step(robot, gains: dict, rate: float, extra: dict | None = N
     from ..hrc import Measurement
     from ..hrc.detection import thresholds
     from ..model.kinematics import flange_pose
-    from ..runtime.export import build_hrc_step
-    step, robot_m = build_hrc_step(robot, gains, rate)
+    step = build_step(robot, gains, rate)
+    robot_m = step.robot
     n = robot.n
     params0 = step_params(step, gains, extra or {}, n)
     p_d_fixed = gains["p_d"]
@@ -316,8 +309,7 @@ def compiled(robot, gains: dict, rate: float):
 
 def params_for(robot, gains: dict, rate: float, extra: dict | None = None):
     """The :class:`~urhrc.hrc.step.HRCParams` of ``gains`` (+ detector ``extra``) for :func:`compiled`."""
-    from ..runtime.export import build_hrc_step
-    step, _ = build_hrc_step(robot, gains, rate)
+    step = build_step(robot, gains, rate)
     return step_params(step, gains, extra or {}, robot.n)
 
 

@@ -48,7 +48,6 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 _INF = float("inf")
 
@@ -159,25 +158,6 @@ class Detector(NamedTuple):
     params: DetectionParams
 
 
-#: gains-file keys of the detector beyond the paper's (key -> (default, meaning)); the defaults
-#: switch each one off. The gains schema (urhrc.io.gains.SCHEMA) holds them and
-#: ``build_hrc_step`` passes them to :func:`contact_detector`.
-DETECTION_GAINS = {
-    "th_vel": (0.0, "threshold growth with the fastest joint's speed [N m s/rad], (n,) or scalar"),
-    "th_move": (0.0, "threshold added while the robot moves, times min(1, |qd|_max / v_rest) [N m], (n,) or scalar"),
-    "th_load": (0.0, "threshold growth with |K i| [-], (n,) or scalar (needs the step to pass the load)"),
-    "v_rest": (0.005, "speed at which the motion term saturates [rad/s]; at rest below a tenth of it"),
-    "move_hold": (0.3, "decay time of the motion term after the joint stops [s]"),
-    "base_rate": (0.0, "rate of the residual's baseline at rest [1/s] (0: no baseline)"),
-    "rest_band": (0.0, "static friction band: a settled offset within it releases a contact [N m], (n,) or scalar"),
-    "th_steady": (1.0, "the residual counts as settled while within this of itself [N m], (n,) or scalar"),
-    "settle_time": (None, "how long it must be settled to release [s] (null: never)"),
-    "max_contact": (None, "a longer contact is re-armed on the current residual [s] (null: never)"),
-    "warmup": (0.0, "after start no contact for this long, the baseline follows the residual [s]"),
-}
-_VEC_KEYS = ("th_vel", "th_move", "th_load", "rest_band", "th_steady")
-
-
 def safe_norm(x):
     """Euclidean norm with a finite gradient at 0."""
     s = jnp.sum(x * x)
@@ -210,46 +190,6 @@ def detection_params(th=(6.0, 6.0, 4.0, 1.5, 1.5, 1.0), th_off=None, norm_on=10.
                            th_load=vec(th_load), v_rest=f(v_rest), move_hold=f(move_hold),
                            base_rate=f(base_rate), rest_band=vec(rest_band), th_steady=vec(th_steady),
                            settle_time=f(settle_time), max_contact=f(max_contact), warmup=f(warmup))
-
-
-def check_detection_gains(extra: dict, n: int = 6) -> dict:
-    """The :data:`DETECTION_GAINS` keys of ``extra`` with defaults filled in and checked.
-
-    Raises:
-      ValueError: an unknown key, a non-numeric or negative value (names the key).
-    """
-    unknown = sorted(set(extra) - set(DETECTION_GAINS))
-    if unknown:
-        raise ValueError(f"unknown detector gain(s) {unknown}; known: {sorted(DETECTION_GAINS)}")
-    out = {}
-    for k, (default, _) in DETECTION_GAINS.items():
-        v = extra.get(k, default)
-        if v is None:
-            out[k] = None
-            continue
-        try:
-            a = np.asarray(v, float)
-            a = np.broadcast_to(a, (n,)) if k in _VEC_KEYS else a
-        except (TypeError, ValueError):
-            raise ValueError(f"gains: '{k}' must be a number{' or a list of ' + str(n) if k in _VEC_KEYS else ''}, "
-                             f"got {v!r}") from None
-        if a.ndim > (1 if k in _VEC_KEYS else 0) or np.any(np.isnan(a)) or np.any(a < 0):
-            raise ValueError(f"gains: '{k}' must be >= 0{' with ' + str(n) + ' entries' if k in _VEC_KEYS else ''}, "
-                             f"got {v!r}")
-        out[k] = a.tolist() if k in _VEC_KEYS else float(a)
-    return out
-
-
-def detection_params_from_gains(gains: dict, n: int = 6) -> DetectionParams:
-    """:class:`DetectionParams` from a gains dict (``GAINS_SCHEMA`` keys plus :data:`DETECTION_GAINS`).
-
-    ``urhrc.runtime.export.build_hrc_step`` builds the same parameters from the schema keys; the
-    extra keys default to off, so a gains dict without them gives the exported detector exactly.
-    """
-    extra = check_detection_gains({k: gains[k] for k in DETECTION_GAINS if k in gains}, n)
-    return detection_params(th=np.asarray(gains["th_on"]), n=n, th_off=gains.get("th_off"),
-                            norm_on=gains["norm_on"], norm_off=gains.get("norm_off"), min_on=gains["min_on"],
-                            min_off=gains["min_off"], v_moving=gains["v_moving"], **extra)
 
 
 def detection_init(n: int = 6, dtype=jnp.float32) -> DetectionState:

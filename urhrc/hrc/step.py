@@ -90,12 +90,14 @@ class HRCState(NamedTuple):
 class HRCStep(NamedTuple):
     """``init(q0, qd0, t0=-inf, wrench=None, params=None) -> HRCState`` and
     ``update(state, meas, params=None, now=None) -> (HRCState, qd_cmd (n,) [rad/s], info dict)``;
-    ``params`` holds the defaults; ``reasons`` maps ``info["reason"]`` codes to text."""
+    ``params`` holds the defaults; ``reasons`` maps ``info["reason"]`` codes to text; ``robot``
+    the model the step runs."""
 
     init: Callable
     update: Callable
     params: HRCParams
     reasons: dict
+    robot: Any = None
 
 
 def select(ok, a, b):
@@ -268,4 +270,4 @@ def hrc_step(robot, obs: ResidualObserver, ctrl: Admittance, detector: Detector 
                     reason=reason, valid=ok, f_e=f_e, tau_e=tau_e, p=p, **ainfo)
         return new, qd_cmd, info
 
-    return HRCStep(init=init, update=update, params=defaults, reasons=dict(REASONS))
+    return HRCStep(init=init, update=update, params=defaults, reasons=dict(REASONS), robot=robot)

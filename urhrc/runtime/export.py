@@ -3,7 +3,7 @@
 A ``.urhrc`` file is a zip archive (stored, not compressed) with three members:
 
 * ``header.json``: format ``"urhrc-step"``, version, the robot description
-  (:func:`urhrc.identify.robot_file.robot_to_dict`) and its sha256, the resolved gains
+  (:func:`urhrc.model.store.robot_to_dict`) and its sha256 (:func:`urhrc.model.store.model_hash`), the resolved gains
   (schema in :data:`GAINS_SCHEMA`), rate [Hz], dtype, the flat input/output layout (shapes,
   dtypes, field slices), the versions (urhrc, jax, jaxlib, python, jax.export calling
   convention) and ``sha256``: the hash over the canonical header (without that key) and
@@ -33,6 +33,7 @@ Examples:
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -51,7 +52,9 @@ VERSION = 2          # 2: the robot carries its effects (the step applies them, 
 RATES = (125.0, 500.0)
 
 #: the gains file's schema (one for every command): key -> (default, kind, meaning)
-from ..io.gains import SCHEMA as GAINS_SCHEMA  # noqa: E402
+from ..hrc.gains import SCHEMA as GAINS_SCHEMA  # noqa: E402
+from ..hrc.gains import build_step  # noqa: E402
+from ..model.store import model_hash  # noqa: E402
 
 MEAS_FIELDS = (("t", 1), ("q", "n"), ("qd", "n"), ("current", "n"), ("wrench", 6), ("wrench_valid", 1),
                ("now", 1))
@@ -99,37 +102,17 @@ def resolve_robot(robot):
     return resolve_model(robot)
 
 
-# ---------------------------------------------------------------------------- build
-def build_hrc_step(robot, gains: dict, rate: float):
-    """The :class:`urhrc.hrc.HRCStep` described by ``robot``, resolved ``gains`` and ``rate`` [Hz]."""
-    from ..hrc import admittance, contact_detector, ft_calibration, hrc_step, residual_observer
-    n = robot.n
-    dt = 1.0 / float(rate)
-    robot_m = robot
-    if gains["tool_mass"] > 0 and float(np.asarray(robot.payload.mass)) == 0:
-        robot_m = robot.with_payload(gains["tool_mass"], gains["tool_com"])
-    obs = residual_observer(gain=np.asarray(gains["G"]), method=gains["method"], n=n, dt=dt)
-    ctrl = admittance(kp=np.asarray(gains["kp"]), kr=np.asarray(gains["kr"]), r_th=gains["r_th"],
-                      p_d=np.zeros(3) if gains["p_d"] is None else np.asarray(gains["p_d"]), n=n)
-    from ..hrc.detection import DETECTION_GAINS
-    extra = {k: (np.asarray(gains[k]) if isinstance(gains[k], list) else gains[k])
-             for k in DETECTION_GAINS if k in gains}
-    det = contact_detector(th=np.asarray(gains["th_on"]), n=n, th_off=gains["th_off"],
-                           norm_on=gains["norm_on"], norm_off=gains["norm_off"], min_on=gains["min_on"],
-                           min_off=gains["min_off"], v_moving=gains["v_moving"], **extra)
-    ft = ft_calibration(gains["tool_mass"], gains["tool_com"], bias=gains["ft_bias"])
-    return hrc_step(robot_m, obs, ctrl, det, ft=ft, dt=dt, max_age=gains["max_age"],
-                    max_gap=gains["max_gap"]), robot_m
-
-
+# ---------------------------------------------------------------------------- flat boundary
 def flat_functions(robot, gains: dict, rate: float, dtype="float64"):
-    """``(init_flat, update_flat, layout)``: the step with flat array inputs and outputs (jittable)."""
+    """``(init_flat, update_flat, layout)``: the step of :func:`urhrc.hrc.gains.build_step` with flat
+    array inputs and outputs (jittable)."""
     import jax
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
     from ..hrc import Measurement
     from ..model.kinematics import flange_pose
-    step, robot_m = build_hrc_step(robot, gains, rate)
+    step = build_step(robot, gains, rate)
+    robot_m = step.robot
     n = robot.n
     dt_ = jnp.dtype(dtype)
     ex_state = jax.eval_shape(lambda: step.init(jnp.zeros(n, dt_), jnp.zeros(n, dt_), jnp.zeros((), dt_)))
@@ -286,19 +269,40 @@ def export_step(robot=None, gains=None, rate: float = 500.0, dtype: str = "float
     init_f, upd_f, layout = flat_functions(robot, g, rate, dtype)
     n, S, M = robot.n, layout["state_size"], layout["meas_size"]
     sd = lambda *s: jax.ShapeDtypeStruct(s, np.dtype(dtype))  # noqa: E731
-    e_init = jexport.export(jax.jit(init_f))(sd(n), sd(n), sd(6), sd())
-    e_upd = jexport.export(jax.jit(upd_f))(sd(S), sd(M))
+    with _portable_locations():
+        e_init = jexport.export(jax.jit(init_f))(sd(n), sd(n), sd(6), sd())
+        e_upd = jexport.export(jax.jit(upd_f))(sd(S), sd(M))
     blobs = {"init.bin": bytes(e_init.serialize()), "update.bin": bytes(e_upd.serialize())}
     rd = robot_to_dict(robot)
     io_spec = {"init": {"in": [[[n], dtype], [[n], dtype], [[6], dtype], [[], dtype]], "out": [[[S], dtype]]},
                "update": {"in": [[[S], dtype], [[M], dtype]], "out": [[[S], dtype], [[layout["out_size"]], dtype]]}}
     header = {"format": FORMAT, "version": VERSION, "robot_name": str(robot.name), "robot": rd,
-              "robot_sha256": hashlib.sha256(_canonical(rd)).hexdigest(), "gains": g, "rate_hz": rate,
+              "robot_sha256": model_hash(robot), "gains": g, "rate_hz": rate,
               "dtype": dtype, "layout": layout, "io": io_spec, "versions": _versions(),
               "calling_convention_version": int(e_upd.calling_convention_version),
               "platforms": list(e_upd.platforms), "gains_schema": {k: v[2] for k, v in GAINS_SCHEMA.items()}}
     header["sha256"] = _hash(header, blobs)
     return _compiled(header, robot, blobs, {"init": e_init, "update": e_upd})
+
+
+#: the source locations in an exported program: the caller's frame only (not the whole traceback,
+#: which differs between a script and ``urhrc export``), with the path up to the package's folder
+#: dropped (``urhrc/hrc/step.py``, not where the checkout lies), so the same inputs give the same bytes
+_LOCATIONS = {"jax_include_full_tracebacks_in_locations": False,
+              "jax_hlo_source_file_canonicalization_regex": r".*/(?=urhrc/)"}
+
+
+@contextlib.contextmanager
+def _portable_locations():
+    import jax
+    old = {k: getattr(jax.config, k) for k in _LOCATIONS}
+    try:
+        for k, v in _LOCATIONS.items():
+            jax.config.update(k, v)
+        yield
+    finally:
+        for k, v in old.items():
+            jax.config.update(k, v)
 
 
 def _check_x64(dtype):
@@ -335,14 +339,13 @@ def save_step(step: CompiledStep, path) -> Path:
 
 def _robot_matches(robot, header) -> str | None:
     """None if ``robot`` (Robot / name / path) matches the header, else a reason."""
-    from ..model.store import robot_to_dict
     from ..model.robot import Robot
     if isinstance(robot, str) and robot.lower() in ("ur10", "ur10e") and not Path(robot).exists():
         if robot.lower() != str(header["robot_name"]).lower():
             return f"the step is for robot '{header['robot_name']}', not '{robot}'"
         return None
     r = robot if isinstance(robot, Robot) else resolve_robot(robot)
-    h = hashlib.sha256(_canonical(robot_to_dict(r))).hexdigest()
+    h = model_hash(r)
     if h != header["robot_sha256"]:
         return (f"the step was exported for robot '{header['robot_name']}' (description sha256 "
                 f"{header['robot_sha256'][:12]}), the given robot '{r.name}' differs ({h[:12]})")
@@ -428,5 +431,5 @@ def read_header(path) -> dict:
 
 
 __all__ = ["export_step", "save_step", "load_step", "read_header", "resolve_gains", "resolve_robot",
-           "CompiledStep", "StepFileError", "GAINS_SCHEMA", "flat_functions", "build_hrc_step"]
+           "CompiledStep", "StepFileError", "GAINS_SCHEMA", "flat_functions"]
 _ = sys

@@ -82,7 +82,7 @@ def _detector_extras(a) -> dict:
     if not a.detector_gains:
         return {}
     import json
-    from ..hrc.detection import DETECTION_GAINS
+    from ..hrc.gains import DETECTION_GAINS
     try:
         with open(a.detector_gains) as f:
             g = json.load(f)

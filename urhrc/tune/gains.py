@@ -6,13 +6,13 @@ detection thresholds of :func:`urhrc.hrc.detection.detection_params`.
 """
 from __future__ import annotations
 
-import hashlib
-
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 
+from ..model.store import model_hash
+from ..hrc.gains import TUNED, gains_from_params, step_params
+from ..hrc.gains import GainsError as _HrcGainsError
 from ..io.gains import GainsError, SCHEMA, paper as _paper, validate as _validate, load as _load, save as _save
 
 #: the paper's gains (Section 5) and the library's default detection thresholds
@@ -23,19 +23,10 @@ _NUM = tuple(k for k, (_, kind, _) in SCHEMA.items() if kind == "num")
 KEYS = tuple(SCHEMA)
 
 
-def robot_hash(robot) -> str:
-    """A short stable hash (sha256, 16 hex) of every numeric leaf of a robot description."""
-    h = hashlib.sha256()
-    h.update(str(getattr(robot, "name", "")).encode())
-    for x in jax.tree_util.tree_leaves(robot):
-        a = np.ascontiguousarray(np.asarray(x, np.float64))
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:16]
-
-
 def robot_id(robot) -> dict:
-    return {"name": str(getattr(robot, "name", "robot")), "hash": robot_hash(robot)}
+    """``{"name", "hash"}`` of a model for a gains file: the hash is the first 16 hex of
+    :func:`urhrc.model.store.model_hash` (the one robot hash; ``urhrc export``'s ``robot_sha256``)."""
+    return {"name": str(getattr(robot, "name", "robot")), "hash": model_hash(robot)[:16]}
 
 
 def validate_gains(g: dict) -> dict:
@@ -82,29 +73,22 @@ def apply_overrides(gains: dict, spec: str | None) -> dict:
 
 
 def to_params(gains: dict, defaults):
-    """The gains dict onto an :class:`~urhrc.hrc.step.HRCParams` (``defaults``: the step's params)."""
-    g = validate_gains(gains)
-    f = lambda v, like: jnp.asarray(v, jnp.asarray(like).dtype)  # noqa: E731
-    res = defaults.residual._replace(gain=f(g["G"], defaults.residual.gain))
-    d = defaults.detection
-    det = d._replace(th_on=f(g["th_on"], d.th_on), th_off=f(g["th_off"], d.th_off), norm_on=f(g["norm_on"], d.norm_on),
-                     norm_off=f(g["norm_off"], d.norm_off), min_on=f(g["min_on"], d.min_on),
-                     min_off=f(g["min_off"], d.min_off), v_moving=f(g["v_moving"], d.v_moving),
-                     temperature=f(g["temperature"], d.temperature))
-    a = defaults.admittance
-    adm = a._replace(kp=f(g["kp"], a.kp), kr=f(g["kr"], a.kr), r_th=f(g["r_th"], a.r_th),
-                     dz_temperature=f(g["dz_temperature"], a.dz_temperature))
-    return defaults._replace(residual=res, detection=det, admittance=adm)
+    """``defaults`` (the step's :class:`~urhrc.hrc.step.HRCParams`) with the tuned fields
+    (:data:`urhrc.hrc.gains.TUNED`) of ``gains`` put in, in the dtypes of ``defaults``; the other
+    fields (the detector's extras, F/T, ``p_d``) are the step's. The values are those of the one
+    mapping :func:`urhrc.hrc.gains.step_params`."""
+    p = step_params(validate_gains(gains), jnp.shape(defaults.residual.gain)[-1])
+    parts = {name: getattr(defaults, name) for name in defaults._fields}
+    for part, f in TUNED.values():
+        like = getattr(parts[part], f)
+        parts[part] = parts[part]._replace(**{f: jnp.asarray(getattr(getattr(p, part), f), jnp.asarray(like).dtype)})
+    return defaults._replace(**parts)
 
 
 def from_params(params, **meta) -> dict:
-    """An :class:`~urhrc.hrc.step.HRCParams` (unbatched) back to a gains dict (plus ``meta`` fields)."""
-    v = lambda x: [float(y) for y in np.asarray(x).reshape(-1)]  # noqa: E731
-    s = lambda x: float(np.asarray(x))  # noqa: E731
-    d, a = params.detection, params.admittance
-    g = {"G": v(params.residual.gain), "kr": v(a.kr), "kp": v(a.kp), "r_th": s(a.r_th),
-         "th_on": v(d.th_on), "th_off": v(d.th_off), "norm_on": s(d.norm_on), "norm_off": s(d.norm_off),
-         "min_on": s(d.min_on), "min_off": s(d.min_off), "v_moving": s(d.v_moving),
-         "temperature": s(d.temperature), "dz_temperature": s(a.dz_temperature)}
-    g.update(meta)
-    return validate_gains(g)
+    """An :class:`~urhrc.hrc.step.HRCParams` (unbatched) back to a gains dict (plus ``meta`` fields):
+    :func:`urhrc.hrc.gains.gains_from_params`."""
+    try:
+        return gains_from_params(params, **meta)
+    except _HrcGainsError as exc:
+        raise GainsError(str(exc)) from None

@@ -42,7 +42,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import sim
-from ..hrc import admittance, contact_detector, ft_calibration, hrc_step, residual_observer
+from ..hrc import ft_calibration
+from ..hrc.gains import build_step, check_detection_gains
 from ..model.catalog import ur10, ur10e
 from ..model.kinematics import flange_pose
 from ..sim.rollout import Controller, tracking_controller
@@ -213,19 +214,17 @@ _PROBLEMS: dict = {}
 
 
 def tuning_step(robot, ft, dt: float, detector: dict | None = None):
-    """The step the tuner replays: :func:`urhrc.hrc.hrc_step` of ``robot`` with the paper's gains (the
-    tuned values travel in its parameters), a smooth admittance dead zone (r_th has a gradient), the
-    detector settings ``detector`` (:data:`urhrc.hrc.detection.DETECTION_GAINS` keys, checked) and
-    the F/T calibration ``ft``; ``dt`` its control period [s]."""
-    pg = paper_gains()
-    extra = {}
-    if detector:
-        from ..hrc.detection import check_detection_gains
-        extra = check_detection_gains(dict(detector))
-    return hrc_step(robot, residual_observer(pg["G"]),
-                    admittance(kp=pg["kp"], kr=pg["kr"], r_th=pg["r_th"], deadzone="smooth",
-                               dz_temperature=pg["dz_temperature"]),
-                    contact_detector(th=pg["th_on"], norm_on=pg["norm_on"], **extra), ft=ft, dt=dt)
+    """The step the tuner replays: :func:`urhrc.hrc.gains.build_step` of ``robot`` with the paper's
+    gains (the tuned values travel in its parameters), a smooth admittance dead zone (r_th has a
+    gradient), the detector settings ``detector`` (:data:`urhrc.hrc.gains.DETECTION_GAINS` keys,
+    checked) and the F/T calibration ``ft`` (its tool is the robot's: no payload is added); ``dt``
+    its control period [s]."""
+    extra = check_detection_gains(dict(detector)) if detector else {}
+    bias = None if ft.bias is None else np.asarray(ft.bias).tolist()
+    g = {**paper_gains(), **extra, "tool_mass": float(np.asarray(ft.tool_mass)),
+         "tool_com": np.asarray(ft.tool_com).tolist(), "ft_bias": bias}
+    step = build_step(robot, g, 1.0 / dt, deadzone="smooth", tool_in_model=True)
+    return step._replace(params=step.params._replace(ft=ft))
 
 
 def _model_key(robot):
