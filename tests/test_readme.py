@@ -1,6 +1,6 @@
 """The README's Python snippets run as written, each on its own in a fresh interpreter, and print
 what their comments say (``print(...)  # <what it prints>``; ``...`` in a comment stands for any
-text). The shell chain is tests/test_chain.py."""
+text). The shell chain is tests/e2e/test_chain.py."""
 import os
 import re
 import subprocess

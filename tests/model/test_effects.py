@@ -5,7 +5,7 @@
   gravity with a rotated vector; ``payload``: RNEA with the payload merged), the dynamics'
   own armature (``armature``), inverses of the measurement kinds (``current_offset``,
   ``gain_error``, ``deadzone``), an analytic second derivative (``joint_elasticity``) and a
-  shifted sine (``delay``). The memory kinds are tested in ``tests/test_memory.py``.
+  shifted sine (``delay``). The memory kinds are tested in ``tests/model/test_memory.py``.
 * Through the plant (MuJoCo C, noise-free): every kind either changes the true / measured
   current by what its own function predicts at the plant's state, or is refused when the
   plant is built (:class:`~urhrc.model.effects.EffectNotSupported`). MJX agrees with MuJoCo C

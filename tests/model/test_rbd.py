@@ -2,7 +2,7 @@
 
 ``jax.jit(jax.vmap(...))`` of the public functions with the robot closed over takes the
 structure-of-arrays closed form of :mod:`urhrc.model.rbd` with the robot's numbers folded in
-(zeros and ones of the DH table dropped). tests/test_model.py passes the robot as a jit argument
+(zeros and ones of the DH table dropped). tests/model/test_dynamics.py passes the robot as a jit argument
 (nothing folded); here the UR10 (alpha in {0, +-pi/2}: most entries fold) and a generic DH arm
 (alpha, theta offsets and base with no zero or one: nothing folds but the identity parts).
 """

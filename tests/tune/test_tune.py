@@ -1,5 +1,5 @@
 """urhrc.tune: metrics on planted labels, replay gradient vs finite differences, optimiser descent,
-gains files (the regression gate: tests/test_regress.py)."""
+gains files (the regression gate: tests/tune/test_regress.py)."""
 from __future__ import annotations
 
 import json
@@ -179,7 +179,7 @@ def test_replay_gradient_matches_fd_and_descends(small):
     assert hist["loss"][-1] < hist["loss"][0], hist["loss"]
 
 
-# the regression gate: tests/test_regress.py
+# the regression gate: tests/tune/test_regress.py
 
 
 def test_sweep_grid_and_pareto(tmp_path):

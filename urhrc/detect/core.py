@@ -27,7 +27,7 @@ The update is evaluated re-arranged, with the step's own functions, in two parts
 
 The admittance law (eq. (5)) is not evaluated: ``detect`` reports no command, and the command
 feeds nothing the residual or the detector reads. Same numbers as ``update`` ticked row by row
-to float64 rounding (``tests/test_detect.py``); :func:`replay_function_step` scans ``update``
+to float64 rounding (``tests/detect/test_core.py``); :func:`replay_function_step` scans ``update``
 itself (the reference, and the old path of ``benchmarks/bench_detect.py``).
 
 No files, no clocks: the CLI (``urhrc.commands.detect``) does I/O.

@@ -258,7 +258,7 @@ def _perp_basis(axis):
 # 2 cores for ~2 ms of run time. The words are integers, hence exact; everything after them
 # (combining the words, jax.random's float transforms, the scenario arithmetic) stays in the
 # jitted program op for op, so a seed still gives the same scenarios bit for bit
-# (tests/test_scenarios_rng.py; XLA:CPU contracts a multiply and an add of one kernel into an
+# (tests/sim/test_scenarios.py; XLA:CPU contracts a multiply and an add of one kernel into an
 # FMA or not depending on the kernel's exact form, so even a rewrite of the same arithmetic can
 # move a result by an ulp). Keys of another PRNG, the non-partitionable threefry, or traced keys
 # take the jax.random path (:func:`_row_bits_jax`): the same bits into the same program, though

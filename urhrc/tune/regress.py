@@ -7,7 +7,7 @@ was made, and is remade after an intended change of the detector, the plant or t
     urhrc regress --write-baseline --baseline urhrc/tune/data/detection_baseline.json
 
 (the set :data:`DEFAULT_SET`: 12 seeded scenarios of 3 s at 125 Hz on the MuJoCo C plant, the
-paper's gains, about 10 s on 2 CPU cores; ``tests/test_regress.py`` reruns it).
+paper's gains, about 10 s on 2 CPU cores; ``tests/tune/test_regress.py`` reruns it).
 
 Baseline file (JSON)::
 
