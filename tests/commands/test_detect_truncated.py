@@ -5,7 +5,7 @@ reader's warning and dropped the row without a word). The file itself is never c
 
 Kept going rather than refused: the cut row has fewer fields than the header, so it holds no
 sample that could be used; refusing would make the whole recording unusable for one partial row.
-``run --robot replay://`` is checked in tests/test_chain.py (it needs an exported step)."""
+``run --robot replay://`` is checked in tests/e2e/test_chain.py (it needs an exported step)."""
 import numpy as np
 import pytest
 
