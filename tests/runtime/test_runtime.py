@@ -601,6 +601,7 @@ def test_prewarm_calls_change_no_command(sim_step):
     np.testing.assert_array_equal(c0, c1)
     np.testing.assert_array_equal(r0, r1)
     np.testing.assert_array_equal(x0, x1)
+    n1 = n1[w:]                                    # the cycles' calls, after the warm-up
     warm_at = np.asarray(n1[1::2])                 # 150 us before each period's sample
     np.testing.assert_allclose(np.diff(warm_at), st.dt, atol=1e-12)
     np.testing.assert_allclose(np.asarray(n1[2::2]) - warm_at[:-1], 150e-6, atol=1e-9)
