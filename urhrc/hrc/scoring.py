@@ -1,0 +1,169 @@
+"""Scoring of a contact flag against labelled events: the one definition (``urhrc detect``'s).
+
+An *episode* is a maximal run of rows with the contact flag set: ``t_start`` = time of its
+first row, ``t_end`` = time of the first row after it (the last row's time if it lasts to the
+end), ``link`` = the largest isolated link during it (1..n).
+
+An *event* is a labelled contact ``(t_start, t_end[, link])`` [s]. It is **detected** when an
+episode begins inside ``[t_start - pre, t_end]`` (``pre`` covers the uncertainty of a label's
+onset); its **delay** is ``max(0, onset - t_start)`` of the first such episode. An event during
+which the flag was already on from an earlier episode counts as missed (a latched detector has
+not seen it). **False-alarm time** is the time with the flag on outside every event, as a
+fraction of the time outside every event (each row stands for the interval to the next row; the
+last row for the median interval). **False episodes**: episodes that overlap no event.
+**Isolation accuracy**: among detected events with a labelled link, the fraction whose episode
+link equals the label. Pooled over recordings: counts and times summed, delays concatenated
+(median and 95th percentile, numpy's linear interpolation).
+
+Two implementations of the same definitions:
+
+* :func:`score_row`: jax, fixed shapes (events as padded arrays, rows padded with a mask),
+  traceable and vmappable: what :func:`urhrc.tune.evaluate.evaluate` runs for P candidates x R
+  rows in one program; :func:`pool` pools its per-row results.
+* :func:`score_events` / :func:`pooled` (numpy, lists of dicts): what ``urhrc detect``, the
+  recordings gate and ``urhrc tune --check`` print.
+
+``tests/hrc/test_scoring.py`` checks that both give the same numbers.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+PRE = 0.1  # [s] an episode may begin this long before a labelled onset and still count
+
+
+class RowScore(NamedTuple):
+    """Per-row result of :func:`score_row` (leading batch axes as the inputs').
+
+    Attributes:
+      n_events: () int32, labelled events of the row. detected: (E,) bool (padding False).
+      delays: (E,) [s], NaN where missed or padding. links: (E,) int32 episode link (0: missed).
+      iso_hit, iso_checked: () int32 isolation hits among detected events with a labelled link.
+      false_alarm_time: () [s] flagged time outside every event. time_without_event: () [s].
+      false_episodes: () int32. contact_time: () [s] flagged time. time: () [s] the row's time.
+    """
+
+    n_events: Any
+    detected: Any
+    delays: Any
+    links: Any
+    iso_hit: Any
+    iso_checked: Any
+    false_alarm_time: Any
+    time_without_event: Any
+    false_episodes: Any
+    contact_time: Any
+    time: Any
+
+
+def row_weights(t, mask):
+    """(T,) the interval each real row stands for [s] (to the next row; the last real row gets the
+    median interval; padding 0). ``t`` (T,) [s], ``mask`` (T,) bool, real rows a prefix."""
+    n_real = jnp.sum(mask)
+    dt = jnp.diff(t)
+    real_dt = mask[1:] & mask[:-1]
+    med = jnp.nanmedian(jnp.where(real_dt, dt, jnp.nan))
+    med = jnp.where(jnp.isfinite(med), med, 0.0)
+    idx = jnp.arange(t.shape[0])
+    w = jnp.concatenate([dt, jnp.zeros((1,), t.dtype)])
+    w = jnp.where(idx == n_real - 1, med, w)
+    return jnp.where(mask & (n_real >= 2), w, 0.0)
+
+
+def score_row(t, mask, contact, link, ev_start, ev_end, ev_link, ev_valid, pre: float = PRE,
+              weights=None) -> RowScore:
+    """The metrics of one row (see the module docstring), traceable.
+
+    Args:
+      t: (T,) [s]. mask: (T,) bool, the real rows (a prefix; padding after them is ignored).
+      contact: (T,) bool detector flag. link: (T,) int isolated link (1..n, 0: none).
+      ev_start, ev_end: (E,) [s] labelled events. ev_link: (E,) int (0: no label).
+      ev_valid: (E,) bool (False: padding). pre: [s].
+      weights: (T,) :func:`row_weights` of ``(t, mask)`` (computed if None; pass it to share it).
+
+    Returns:
+      :class:`RowScore`.
+    """
+    T = t.shape[0]
+    dtype = t.dtype
+    w = row_weights(t, mask) if weights is None else weights
+    c = jnp.asarray(contact, bool) & mask
+    lk = jnp.where(c, jnp.asarray(link, jnp.int32), 0)
+    idx = jnp.arange(T)
+    n_real = jnp.sum(mask)
+    t_last = t[jnp.maximum(n_real - 1, 0)]
+    onset = c & ~jnp.concatenate([jnp.zeros((1,), bool), c[:-1]])
+    # the episode that begins at k ends at the first row j >= k with the flag off (t_end = t[j]; the
+    # last real row's time when it lasts to the end)
+    off_idx = jax.lax.cummin(jnp.where(c, T, idx), reverse=True)
+    t_end = jnp.where(off_idx < n_real, t[jnp.minimum(off_idx, T - 1)], t_last)
+
+    # the largest link of the episode, at its first row: a reverse running max that restarts off contact
+    def back(m, x):
+        ck, lkk = x
+        m = jnp.where(ck, jnp.maximum(m, lkk), 0)
+        return m, m
+    _, ep_link = jax.lax.scan(back, jnp.zeros((), jnp.int32), (c, lk), reverse=True)
+    # events: the first episode that begins in [t_start - pre, t_end]
+    a, b = ev_start[:, None], ev_end[:, None]
+    win = onset[None, :] & (t[None, :] >= a - pre) & (t[None, :] <= b) & ev_valid[:, None]   # (E, T)
+    found = jnp.any(win, axis=1)
+    k = jnp.argmax(win, axis=1)
+    delays = jnp.where(found, jnp.maximum(0.0, t[k] - ev_start), jnp.nan).astype(dtype)
+    links = jnp.where(found, ep_link[k], 0)
+    checked = found & (ev_link > 0)
+    iso_hit = jnp.sum(checked & (links == ev_link)).astype(jnp.int32)
+    # false-alarm time and false episodes
+    inside = jnp.any((t[None, :] >= a) & (t[None, :] < b) & ev_valid[:, None], axis=0)
+    overl = jnp.any((t[None, :] < b) & (t_end[None, :] > a) & ev_valid[:, None], axis=0)
+    return RowScore(n_events=jnp.sum(ev_valid).astype(jnp.int32), detected=found, delays=delays,
+                    links=links.astype(jnp.int32), iso_hit=iso_hit,
+                    iso_checked=jnp.sum(checked).astype(jnp.int32),
+                    false_alarm_time=jnp.sum(jnp.where(c & ~inside, w, 0.0)),
+                    time_without_event=jnp.sum(jnp.where(~inside, w, 0.0)),
+                    false_episodes=jnp.sum(onset & ~overl).astype(jnp.int32),
+                    contact_time=jnp.sum(jnp.where(c, w, 0.0)), time=jnp.sum(w))
+
+
+class Pooled(NamedTuple):
+    """:func:`pool` of :class:`RowScore` over the row axis (the last batch axis).
+
+    Attributes (leading batch axes of the input less the row axis):
+      n_events, detections: int32. detection_rate: NaN without events. delay_median_s,
+      delay_p95_s: [s] NaN without detections. false_alarm_fraction: (0 without event-free time).
+      false_alarm_time_s, time_without_event_s: [s]. false_episodes: int32.
+      isolation_accuracy: NaN when no detected event has a labelled link. isolation_checked: int32.
+    """
+
+    n_events: Any
+    detections: Any
+    detection_rate: Any
+    delay_median_s: Any
+    delay_p95_s: Any
+    false_alarm_fraction: Any
+    false_alarm_time_s: Any
+    time_without_event_s: Any
+    false_episodes: Any
+    isolation_accuracy: Any
+    isolation_checked: Any
+
+
+def pool(s: RowScore) -> Pooled:
+    """Pool per-row scores over their last batch axis (rows): ``s`` fields (..., R[, E])."""
+    n_ev = jnp.sum(s.n_events, -1)
+    det = jnp.sum(jnp.sum(s.detected, -1), -1).astype(jnp.int32)
+    d = s.delays.reshape(s.delays.shape[:-2] + (-1,))
+    fa = jnp.sum(s.false_alarm_time, -1)
+    free = jnp.sum(s.time_without_event, -1)
+    chk = jnp.sum(s.iso_checked, -1)
+    hit = jnp.sum(s.iso_hit, -1)
+    nan = jnp.asarray(jnp.nan, fa.dtype)
+    return Pooled(n_events=n_ev, detections=det, detection_rate=jnp.where(n_ev > 0, det / jnp.maximum(n_ev, 1), nan),
+                  delay_median_s=jnp.nanmedian(d, -1), delay_p95_s=jnp.nanpercentile(d, 95.0, axis=-1),
+                  false_alarm_fraction=jnp.where(free > 0, fa / jnp.where(free > 0, free, 1.0), 0.0),
+                  false_alarm_time_s=fa, time_without_event_s=free,
+                  false_episodes=jnp.sum(s.false_episodes, -1).astype(jnp.int32),
+                  isolation_accuracy=jnp.where(chk > 0, hit / jnp.maximum(chk, 1), nan), isolation_checked=chk)

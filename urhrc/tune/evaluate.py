@@ -1,0 +1,340 @@
+"""The exact evaluator: P candidate gain sets scored over R rows in one jitted program.
+
+:func:`evaluate` runs the hard HRC step (:func:`urhrc.hrc.gains.build_step`, the one ``urhrc
+export`` compiles and ``urhrc detect`` replays; no surrogate) for every candidate on every row,
+and scores its contact flag with :mod:`urhrc.hrc.scoring`, the definitions ``urhrc detect``
+prints. Each row is a recording (real or simulated): initialised on its first tick (tare on that
+tick's wrench when ``ft_bias`` is null, like ``urhrc run`` and ``urhrc detect``), updated on the
+others.
+
+The program: the candidate-free terms of every tick (``M qd``, ``beta`` of eq. (3) with the
+model's stateless effects, ``tau_e``, the load ``K i``, and for the admittance figures ``p``,
+``J_p``, its damped pseudoinverse and ``J_w``) once per row (``vmap`` over R and T); then one
+``lax.scan`` over time whose carry holds every candidate x row (``vmap`` over P x R inside the
+scan): the input checks, the residual recursion, stateful effects (friction with memory,
+backlash), the detector and the admittance law of eq. (5) with its limits; then the scoring.
+
+The admittance figures of a replay are those of the **commanded** motion (the rows are replayed
+open loop, as ``urhrc detect`` does; a closed-loop rollout is :func:`urhrc.tune.closed_loop`):
+
+* ``polish_speed_rms_mm_s`` / ``polish_speed_max_mm_s``: ``||J_p qd_cmd||`` [mm/s] on polishing
+  ticks of holding rows outside every event (the end effector should not move);
+* ``reorient_deg_per_s``: the median of ``||J_w qd_cmd||`` [deg/s] over the ticks of the events
+  marked ``push`` on holding rows (a push should reorient the part).
+
+Examples:
+  >>> rows = rows_from_recordings([dataset_arrays(ds)], [events])
+  >>> batch = stack_gains([g0, g1, g2])                      # HRCParams, leading axis P = 3
+  >>> m = evaluate(model, batch, rows, rate=500.0)
+  >>> m.detection_rate, m.false_alarm_fraction                # (3,) each
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..hrc import Measurement
+from ..hrc.admittance import damped_pinv, deadzone_residual, limit_positions, uniform_scale
+from ..hrc.detection import detection_update
+from ..hrc.gains import build_step, step_params, validate
+from ..hrc.residual import model_torques, residual_beta, residual_recursion
+from ..hrc.scoring import PRE, pool, row_weights, score_row
+from ..hrc.step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
+from ..model import effects as fx
+from ..model.small import mv
+from ..model.store import model_hash
+
+__all__ = ["Rows", "Metrics", "evaluate", "evaluator", "stack_gains", "rows_from_recordings"]
+
+
+class Rows(NamedTuple):
+    """R rows to score, padded to T ticks and E events (a pytree; every field has the leading R axis).
+
+    Attributes:
+      t: (R, T) time [s] (increasing; padding continues it).
+      q, qd, current: (R, T, n) [rad, rad/s, A]. wrench: (R, T, 6) raw F/T [N, N m] (zeros: none).
+      mask: (R, T) bool, real ticks (a prefix of each row; padding is scanned and not scored).
+      ev_start, ev_end: (R, E) labelled contacts [s] (padding: anything, with ``ev_valid`` False).
+      ev_link: (R, E) int32 labelled link (1..n; 0: none). ev_valid: (R, E) bool.
+      ev_push: (R, E) bool, the event is a push whose reorientation is scored.
+      polishing: (R, T) bool, a polishing wrench is on. hold: (R,) bool, the row holds a pose.
+    """
+
+    t: Any
+    q: Any
+    qd: Any
+    current: Any
+    wrench: Any
+    mask: Any
+    ev_start: Any
+    ev_end: Any
+    ev_link: Any
+    ev_valid: Any
+    ev_push: Any
+    polishing: Any
+    hold: Any
+
+
+class Metrics(NamedTuple):
+    """Per candidate (leading axis P), as ``urhrc detect`` scores them (:mod:`urhrc.hrc.scoring`).
+
+    Attributes:
+      detection_rate: (P,) detected / labelled events (NaN without events).
+      delay_median_s, delay_p95_s: (P,) [s] over detected events (NaN without).
+      false_alarm_fraction: (P,) flagged time outside every event / time outside every event.
+      false_episodes: (P,) int32, episodes overlapping no event.
+      isolation_accuracy: (P,) over detected events with a labelled link (NaN without).
+      polish_speed_rms_mm_s, polish_speed_max_mm_s: (P,) [mm/s] commanded end-effector speed on
+        polishing ticks of holding rows outside events (NaN without such ticks).
+      reorient_deg_per_s: (P,) median commanded flange rotation speed in pushes [deg/s] (NaN without).
+      detections: (P,) int32. n_events: (P,) int32 (the same for all).
+      false_alarm_time_s: (P, R) [s] per row. time_without_event_s: (P, R) [s] per row.
+      delays_s: (P, R, E) [s] per event, NaN where missed or padding.
+    """
+
+    detection_rate: Any
+    delay_median_s: Any
+    delay_p95_s: Any
+    false_alarm_fraction: Any
+    false_episodes: Any
+    isolation_accuracy: Any
+    polish_speed_rms_mm_s: Any
+    polish_speed_max_mm_s: Any
+    reorient_deg_per_s: Any
+    detections: Any
+    n_events: Any
+    false_alarm_time_s: Any
+    time_without_event_s: Any
+    delays_s: Any
+
+
+def stack_gains(gains_list, n: int = 6):
+    """:class:`~urhrc.hrc.step.HRCParams` with a leading axis P from P gains dicts (the one mapping,
+    :func:`urhrc.hrc.gains.step_params`)."""
+    ps = [step_params(g, n) for g in gains_list]
+    return jax.tree_util.tree_map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *ps)
+
+
+def rows_from_recordings(recordings, events=None, *, polishing=None, hold=None, push=None, dtype=None,
+                         n_ticks: int | None = None, n_events: int | None = None) -> Rows:
+    """:class:`Rows` from recordings as ``urhrc detect`` reads them.
+
+    Args:
+      recordings: list of dicts with ``t`` (N,), ``q``, ``qd``, ``current`` (N, n) and optionally
+        ``wrench`` (N, 6) (:func:`urhrc.detect.core.dataset_arrays`).
+      events: per recording a list of ``{"t_start", "t_end"[, "link"]}`` (:func:`urhrc.io.events.read_events`);
+        None: none.
+      polishing: per recording (N,) bool or None. hold: (R,) bool (default: a row holds when it
+        never moves faster than 0.005 rad/s). push: per recording (E_r,) bool (default: every event).
+      dtype: float dtype (default: float64 when x64 is on). n_ticks, n_events: pad to at least these.
+
+    Padding repeats a row's last tick with time going on at its median step (the scan is causal).
+    """
+    dtype = jnp.zeros(()).dtype if dtype is None else np.dtype(dtype)
+    R = len(recordings)
+    events = [[] for _ in range(R)] if events is None else events
+    T = max([len(r["t"]) for r in recordings] + [n_ticks or 0])
+    E = max([len(e) for e in events] + [n_events or 0, 1])
+    n = np.asarray(recordings[0]["q"]).shape[1]
+    out = {k: [] for k in Rows._fields}
+    for i, rec in enumerate(recordings):
+        t = np.asarray(rec["t"], float)
+        N = len(t)
+        dt = float(np.median(np.diff(t))) if N > 1 else 0.002
+        pad = T - N
+        tt = np.concatenate([t, t[-1] + dt * np.arange(1, pad + 1)])
+        rep = lambda x: np.concatenate([np.asarray(x, float), np.repeat(np.asarray(x, float)[-1:], pad, 0)])  # noqa: E731
+        w = rec.get("wrench")
+        out["t"].append(tt)
+        for k in ("q", "qd", "current"):
+            out[k].append(rep(rec[k]))
+        out["wrench"].append(rep(np.zeros((N, 6)) if w is None else w))
+        out["mask"].append(np.arange(T) < N)
+        ev = events[i]
+        m = len(ev)
+        out["ev_start"].append(np.array([e["t_start"] for e in ev] + [0.0] * (E - m), float))
+        out["ev_end"].append(np.array([e["t_end"] for e in ev] + [0.0] * (E - m), float))
+        out["ev_link"].append(np.array([int(e.get("link") or 0) for e in ev] + [0] * (E - m), np.int32))
+        out["ev_valid"].append(np.arange(E) < m)
+        pu = np.ones(m, bool) if push is None else np.asarray(push[i], bool)
+        out["ev_push"].append(np.concatenate([pu, np.zeros(E - m, bool)]))
+        pol = np.zeros(N, bool) if polishing is None or polishing[i] is None else np.asarray(polishing[i], bool)
+        out["polishing"].append(np.concatenate([pol, np.zeros(pad, bool)]))
+        out["hold"].append(bool(np.abs(np.asarray(rec["qd"])).max() < 0.005) if hold is None else bool(hold[i]))
+    f = {k: np.stack(v) for k, v in out.items()}
+    fl = ("t", "q", "qd", "current", "wrench", "ev_start", "ev_end")
+    return Rows(**{k: jnp.asarray(v, dtype) if k in fl else jnp.asarray(v) for k, v in f.items()})
+
+
+def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE, admittance: bool = True):
+    """The jitted ``f(gains_batch, rows) -> Metrics`` of :func:`evaluate` for this model, rate and
+    step structure (build it once, call it for every population)."""
+    g0 = validate(dict(base or {}), model.n)
+    step = build_step(model, g0, rate)
+    robot = step.robot
+    n = robot.n
+    has_bias = g0["ft_bias"] is not None
+    method = g0["method"]
+    dt_nom, max_age, max_gap = 1.0 / float(rate), g0["max_age"], g0["max_gap"]
+    stateful = fx.has_state(robot)
+    ft0 = step.params.ft
+    adm0 = step.params.admittance
+    p_d_fixed = g0["p_d"]
+
+    def run(gains_batch, rows: Rows) -> Metrics:
+        dt_ = rows.q.dtype
+        valid = jnp.ones((), bool)
+        K = jnp.asarray(robot.drive_gain, dt_)
+        z_fx = jax.vmap(lambda q, qd, t: step.init(q, qd, t0=t).residual.effects)(rows.q[:, 0], rows.qd[:, 0], rows.t[:, 0])
+
+        # 1. candidate-free terms of every tick (the F/T calibration and damping are the base gains')
+        def tick(tk, qk, qdk, ik, wk, bias, fx0):
+            tk, finite, qk, qdk, ik, wk = sanitise(Measurement(t=tk, q=qk, qd=qdk, current=ik, wrench=wk,
+                                                               wrench_valid=valid), dt_)
+            M, ctq, g, Jf, Tf, Rs, Js = step_kinematics(robot, qk, qdk)
+            _, tau_e = ft_joint_torque(wk, robot, Rs, Js, ft0, bias)
+            x = dict(t=tk, finite=finite, qd=qdk, p=mv(M, qdk), load=K * ik)
+            if stateful:
+                x.update(q=qk, current=ik, ctq=ctq, g=g, tau_e=tau_e)
+            else:
+                tau, tau_f, _ = model_torques(robot, fx0, tk, qk, qdk, ik, dt_nom)
+                x["beta"] = residual_beta(ctq, g, tau_f, tau, tau_e)
+            if admittance:
+                Jp = Jf[:3]
+                Jpinv, _ = damped_pinv(Jp, jnp.asarray(adm0.w0, dt_), jnp.asarray(adm0.lam_max, dt_))
+                x.update(q=qk, pos=Tf[:3, 3], Jp=Jp, Jpinv=Jpinv, Jw=Jf[3:])
+            return x
+
+        def row_terms(t, q, qd, i, w, fx0):
+            st = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else w[0][None, :])
+            return jax.vmap(lambda *a: tick(*a, st.ft_bias, fx0))(t[1:], q[1:], qd[1:], i[1:], w[1:])
+
+        terms = jax.vmap(row_terms)(rows.t, rows.q, rows.qd, rows.current, rows.wrench, z_fx)   # (R, T-1, ...)
+
+        # 2. one scan over time; the carry holds every candidate x row
+        def init(params, t, q, qd, w):
+            st = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else w[0][None, :], params=params)
+            return (st.residual.r, st.residual.p, st.t, st.residual.effects, st.detection, st.qd_cmd)
+
+        carry0 = jax.vmap(lambda p: jax.vmap(lambda *a: init(p, *a))(rows.t, rows.q, rows.qd, rows.wrench))(gains_batch)
+
+        def one(params, c, x, pd):
+            r_prev, p_prev, t_prev, fx_state, det, qd_prev = c
+            reason, dt_meas = admit(x["t"], x["finite"], valid, t_prev, dt_nom, max_age, max_gap, now=x["t"])
+            ok = reason == OK
+            resync = ok | (reason == GAP)
+            dts = jnp.where(ok, dt_meas, dt_nom)
+            if stateful:
+                tau, tau_f, fx_new = model_torques(robot, fx_state, x["t"], x["q"], x["qd"], x["current"], dts)
+                beta = residual_beta(x["ctq"], x["g"], tau_f, tau, x["tau_e"])
+                fx_state = select(ok, fx_new, fx_state)
+            else:
+                beta = x["beta"]
+            gain = jnp.asarray(params.residual.gain, dt_)
+            r = jnp.where(ok, residual_recursion(r_prev, p_prev, x["p"], beta, dts, gain, method), r_prev)
+            p_prev = jnp.where(resync, x["p"], p_prev)
+            t_prev = jnp.where(resync, x["t"], t_prev)
+            det_new, _ = detection_update(det, r, x["qd"], dts, params.detection, load=x["load"])
+            det = select(ok, det_new, det)
+            y = dict(contact=det.contact, link=det.link)
+            if admittance:
+                a = params.admittance
+                r_used = deadzone_residual(r, a.r_th, "hard")
+                z = a.kr * r_used
+                qd = mv(x["Jpinv"], a.kp * (pd - x["pos"])) + z - mv(x["Jpinv"], mv(x["Jp"], z))
+                qd = limit_positions(qd, x["q"], jnp.asarray(robot.q_min, dt_), jnp.asarray(robot.q_max, dt_), dt_nom)
+                qd, _ = uniform_scale(qd, qd_prev, jnp.asarray(robot.qd_max, dt_), jnp.asarray(robot.qdd_max, dt_), dt_nom)
+                qd = jnp.where(ok, qd, 0.0)
+                y.update(v=jnp.sqrt(jnp.sum(mv(x["Jp"], qd) ** 2)), w=jnp.sqrt(jnp.sum(mv(x["Jw"], qd) ** 2)))
+                qd_prev = qd
+            return (r, p_prev, t_prev, fx_state, det, qd_prev), y
+
+        # the candidate axis outside, rows inside; the tick's terms are shared by the candidates
+        both = jax.vmap(jax.vmap(one, in_axes=(None, 0, 0, 0)), in_axes=(0, 0, None, None))
+        xs = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), terms)                     # (T-1, R, ...)
+        if p_d_fixed is None:                # hold the pose of the row's first tick (as the exported step)
+            pd = jax.vmap(lambda q, qd: step_kinematics(robot, q, qd)[4][:3, 3])(rows.q[:, 0], rows.qd[:, 0])
+        else:
+            pd = jnp.broadcast_to(jnp.asarray(p_d_fixed, dt_), (rows.q.shape[0], 3))
+
+        def body(c, x):
+            return both(gains_batch, c, x, pd)
+        _, ys = jax.lax.scan(body, carry0, xs)                                                   # (T-1, P, R)
+        ys = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), ys)                        # (P, R, T-1)
+        first = lambda v, fill: jnp.concatenate([jnp.full(v.shape[:-1] + (1,), fill, v.dtype), v], -1)  # noqa: E731
+        contact, link = first(ys["contact"], False), first(ys["link"], 0)
+
+        # 3. scoring (urhrc detect's definitions)
+        wts = jax.vmap(row_weights)(rows.t, rows.mask)
+        sc_row = lambda c, lk, t, m, a, b, el, ev, w: score_row(t, m, c, lk, a, b, el, ev, pre, w)  # noqa: E731
+        per = jax.vmap(jax.vmap(sc_row), in_axes=(0, 0) + (None,) * 7)(
+            contact, link, rows.t, rows.mask, rows.ev_start, rows.ev_end, rows.ev_link, rows.ev_valid, wts)
+        pooled = pool(per)
+        nan = jnp.asarray(jnp.nan, dt_)
+        if admittance:
+            inside = jnp.any((rows.t[:, None, :] >= rows.ev_start[..., None]) & (rows.t[:, None, :] < rows.ev_end[..., None])
+                             & rows.ev_valid[..., None], axis=1)                                     # (R, T)
+            pushing = jnp.any((rows.t[:, None, :] >= rows.ev_start[..., None]) & (rows.t[:, None, :] < rows.ev_end[..., None])
+                              & (rows.ev_valid & rows.ev_push)[..., None], axis=1)
+            hold = rows.hold[:, None]
+            pol = (rows.polishing & hold & ~inside & rows.mask)[:, 1:]
+            push = (pushing & hold & rows.mask)[:, 1:]
+            v = ys["v"] * 1e3
+            cnt = jnp.sum(pol)
+            rms = jnp.where(cnt > 0, jnp.sqrt(jnp.sum(jnp.where(pol, v * v, 0.0), (-2, -1)) / jnp.maximum(cnt, 1)), nan)
+            vmax = jnp.where(cnt > 0, jnp.max(jnp.where(pol, v, 0.0), (-2, -1)), nan)
+            wdeg = jnp.where(push, jnp.degrees(ys["w"]), jnp.nan).reshape(ys["w"].shape[0], -1)
+            reo = jnp.nanmedian(wdeg, -1)
+        else:
+            P = contact.shape[0]
+            rms = vmax = reo = jnp.full((P,), jnp.nan, dt_)
+        return Metrics(detection_rate=pooled.detection_rate, delay_median_s=pooled.delay_median_s,
+                       delay_p95_s=pooled.delay_p95_s, false_alarm_fraction=pooled.false_alarm_fraction,
+                       false_episodes=pooled.false_episodes, isolation_accuracy=pooled.isolation_accuracy,
+                       polish_speed_rms_mm_s=rms, polish_speed_max_mm_s=vmax, reorient_deg_per_s=reo,
+                       detections=pooled.detections, n_events=pooled.n_events,
+                       false_alarm_time_s=per.false_alarm_time, time_without_event_s=per.time_without_event,
+                       delays_s=per.delays)
+
+    return jax.jit(run)
+
+
+_EVALUATORS: dict = {}
+
+
+def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None = None, pre: float = PRE,
+             admittance: bool = True) -> Metrics:
+    """Score P candidate gain sets over R rows with the hard step (see the module docstring).
+
+    Args:
+      model: the :class:`urhrc.Robot` the step runs (its effects applied by the residual).
+      gains_batch: :class:`~urhrc.hrc.step.HRCParams` with a leading axis P (:func:`stack_gains`),
+        or a list of P gains dicts. Every number of the step is per candidate, except the F/T
+        calibration and the admittance's damping (``w0``, ``lam_max``), which are the ``base``
+        gains' (one set of candidate-free terms per row).
+      rows: :class:`Rows` (R rows of T ticks, E events; :func:`rows_from_recordings`).
+      rate: control rate [Hz] (the step's nominal period, as ``urhrc detect``'s recording rate).
+      base: the gains that fix the step's structure (``method``, ``max_age``, ``max_gap``, tool,
+        ``ft_bias``: null tares on each row's first tick); default the paper's.
+      pre: [s] how early an episode may begin and still detect an event.
+      admittance: also run eq. (5) for the polishing and reorientation figures (else NaN; faster).
+
+    Returns:
+      :class:`Metrics`, arrays with the leading axis P.
+    """
+    if isinstance(gains_batch, (list, tuple)):
+        gains_batch = stack_gains(gains_batch, model.n)
+    g0 = validate(dict(base or {}), model.n)
+    key = (model_hash(model), float(rate), repr(sorted(g0.items())), float(pre), bool(admittance))
+    f = _EVALUATORS.get(key)
+    if f is None:
+        f = _EVALUATORS[key] = evaluator(model, rate, base, pre=pre, admittance=admittance)
+    dt_ = rows.q.dtype
+    gains_batch = jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, dt_) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else jnp.asarray(x),
+        gains_batch)
+    return f(gains_batch, rows)
