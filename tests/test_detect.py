@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from urhrc import io
-from urhrc.detect import core, score
+from urhrc.detect import core
+from urhrc.hrc import scoring as score
 from urhrc.detect.synthetic import contact_torque, plant_push
 from urhrc.hrc.detection import detection_init, detection_params, detection_update
 from urhrc.hrc.gains import check_detection_gains

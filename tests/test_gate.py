@@ -12,7 +12,7 @@ import pytest
 
 from detect_harness import GAINS, LABELS, MODEL, PUSH, RATE, ROOT, _gains_file, at_rest, detect, real_model
 from urhrc import io
-from urhrc.detect import score
+from urhrc.hrc import scoring as score
 from urhrc.detect.synthetic import plant_push
 
 
@@ -25,7 +25,7 @@ def robot():
 def test_regress_recordings_gate(tmp_path, robot, capsys):
     """The recordings gate on a planted push and a contact-free run: written, rerun ok, fails when broken."""
     from urhrc import cli
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     a, ev = plant_push(at_rest(robot), robot, 5.0, 3, [-0.25, 0.0, 0.05], [0.0, 25.0, -40.0])
     io.save(io.Dataset(t=a["t"], q=a["q"], qd=a["qd"], current=a["current"], robot="ur10e"), tmp_path / "push.npz")
     r = at_rest(robot, seed=1)
@@ -53,11 +53,11 @@ def test_regress_recordings_gate(tmp_path, robot, capsys):
     verdicts = {(row["recording"], row["metric"]): row["verdict"] for row in bad}
     assert verdicts[("push", "detection_rate")] == "worse"
     # urhrc tune --check: bars for new gains on the same recordings (each entry's model kept)
-    from urhrc.tune.regress import resolve_gains
+    from urhrc.tune.regress import gains_to_check
     g = io.gains.load(GAINS)
     res, failed = gate.check(doc, g)
     assert failed == [] and res[0]["detection_rate"] == 1.0 and res[1]["false_alarm_time"] == 0.0
-    res, failed = gate.check(doc, resolve_gains({}, g, "th_scale=10"))
+    res, failed = gate.check(doc, gains_to_check({}, g, "th_scale=10"))
     assert failed == ["push: detection rate 0.00 < 1"], failed
     res, failed = gate.check(doc, g, max_false=0.0)            # the planted push's release is flagged
     assert [f.split(":")[0] for f in failed] == (["push"] if res[0]["false_alarm_time"] > 0 else [])
@@ -72,7 +72,7 @@ def test_regress_recordings_gate(tmp_path, robot, capsys):
 @pytest.mark.skipif(not PUSH.exists(), reason=f"real UR10e data not found at {PUSH} (set URHRC_DATA)")
 def test_shipped_recordings_gate_holds():
     """data/regress/recordings.json: the real recordings rerun through urhrc detect give its stored metrics."""
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     doc = gate.load(ROOT / "data" / "regress" / "recordings.json")
     rows = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
     assert len(doc["recordings"]) == 15 and len(rows) == 2 * 15 + 3
@@ -85,10 +85,10 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     """urhrc tune --real: pushes planted into a recording at rest; the loss's terms on them follow
     what urhrc detect finds (missed pushes at thresholds x10, no flag on the contact-free row)."""
     import types
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     from urhrc.tune.optimize import theta_from_gains
     from urhrc.tune.realdata import real_data, real_terms
-    from urhrc.tune.regress import resolve_gains
+    from urhrc.tune.regress import gains_to_check
     r = at_rest(robot, N=1200, seed=2)
     io.save(io.Dataset(t=r["t"], q=r["q"], qd=r["qd"], current=r["current"], robot="ur10e"), tmp_path / "rest.npz")
     spec = {"format": gate.FORMAT, "version": 1, "recordings": [
@@ -108,7 +108,7 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     assert not np.any((det > 0) & (free > 0)) and free.sum() > 0.5 * len(free)
     terms = jax.jit(real_terms(prob, g, real))                               # one compile for every theta
     lo = theta_from_gains(g)
-    hi = theta_from_gains(resolve_gains({}, g, "th_scale=10"))
+    hi = theta_from_gains(gains_to_check({}, g, "th_scale=10"))
     (m_lo, f_lo), (m_hi, f_hi) = (np.asarray(terms(th, real.data))[:2] for th in (lo, hi))
     # the same rows through urhrc detect's scan: its hard flag on the push ticks and elsewhere
     a = {k: np.asarray(v[0]) for k, v in real.data.meas._asdict().items() if k in ("t", "q", "qd", "current", "wrench")}
@@ -119,7 +119,7 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     assert abs(m_lo - (1.0 - on_push)) < 0.15 and on_push > 0.3, (m_lo, on_push)   # soft miss ~ unflagged share
     # false term: the soft flag (sigmoid, temperature 0.5 N m; 6 joints and the norm) has a floor
     # at rest (0.15 here) where the hard detector flags nothing; it follows the hard flag upwards
-    tiny = resolve_gains({}, g, "th_scale=0.05")
+    tiny = gains_to_check({}, g, "th_scale=0.05")
     f_tiny = float(terms(theta_from_gains(tiny), real.data)[1])
     res_tiny = detect(robot, a, {**_gains_file(), **{k: tiny[k] for k in ("th_on", "th_off", "norm_on", "norm_off")}})
     assert flagged_free == 0.0 and f_hi < 0.01 < f_lo < 0.3, (flagged_free, f_hi, f_lo)

@@ -88,8 +88,8 @@ def test_baseline_errors_are_one_line(tmp_path):
 
 def test_th_scale_override_scales_every_threshold():
     base = rg.load_baseline()
-    g0 = rg.resolve_gains(base)
-    g3 = rg.resolve_gains(base, override="th_scale=3")
+    g0 = rg.gains_to_check(base)
+    g3 = rg.gains_to_check(base, override="th_scale=3")
     np.testing.assert_allclose(g3["th_on"], 3 * np.asarray(g0["th_on"]))
     np.testing.assert_allclose(g3["norm_on"], 3 * g0["norm_on"])
 

@@ -74,7 +74,7 @@ def test_metrics_planted():
         after[b, k1:k1 + 50] = True
     assert m["false_alarm_time_after"] == pytest.approx((10 + 20 + 5) / after.sum())
     # ... the number urhrc detect reports on a labelled recording (its own scorer, row 1 alone)
-    from urhrc.detect.score import score_events
+    from urhrc.hrc.scoring import score_events
     t = np.arange(T) * dt
     keep = slice(11, T)
     sc = score_events(t[keep], dc[1, keep], dl[1, keep], [{"t_start": 2.0, "t_end": 3.0}])

@@ -9,7 +9,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from detect_harness import Q0, RATE, _gains_file, at_rest, detect, real_model  # noqa: E402
 
-from urhrc.detect import score  # noqa: E402
+from urhrc.hrc import scoring as score  # noqa: E402
 from urhrc.detect.synthetic import plant_push  # noqa: E402
 import urhrc.tune.evaluate as ev  # noqa: E402
 from urhrc.tune.regress import scale_thresholds  # noqa: E402

@@ -101,7 +101,8 @@ def main_detect(argv=None) -> int:
 
 def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
     from urhrc import io
-    from urhrc.detect import core, score
+    from urhrc.detect import core
+    from urhrc.hrc import scoring as score
     results, all_eps, recs = [], [], []
     for k, ((path, ds, rate), evs) in enumerate(zip(datasets, events)):
         first = " (the first compiles the step's scan)" if k == 0 else ""

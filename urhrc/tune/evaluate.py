@@ -326,7 +326,7 @@ def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None =
     Returns:
       :class:`Metrics`, arrays with the leading axis P.
     """
-    if isinstance(gains_batch, (list, tuple)):
+    if isinstance(gains_batch, (list, tuple)) and not hasattr(gains_batch, "_fields"):   # not an HRCParams
         gains_batch = stack_gains(gains_batch, model.n)
     g0 = validate(dict(base or {}), model.n)
     key = (model_hash(model), float(rate), repr(sorted(g0.items())), float(pre), bool(admittance))

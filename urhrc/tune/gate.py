@@ -14,7 +14,7 @@ lists recordings with the model and gains to detect with and, for labelled ones,
 
 Paths are relative to the file's folder; ``${data}`` is :func:`urhrc.io.paths.data_root`
 (``$URHRC_DATA``, else ``../shared/data`` beside the repository). The gated metrics per recording
-(:func:`urhrc.detect.score.score_events`, delays in ms) and the rule are those of
+(:func:`urhrc.hrc.scoring.score_events`, delays in ms) and the rule are those of
 :func:`urhrc.tune.regress.verdict`: ``detection_rate`` (higher is better; labelled recordings
 only), ``delay_median_ms``, ``delay_max_ms``, ``false_alarm_time`` (the fraction of the time
 outside every event that is flagged) and ``false_episodes`` (episodes that overlap no event),
@@ -36,6 +36,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import io
+from ..detect import core
+from ..io.events import read_events
+from ..io.gains import load as load_gains
+from ..io.paths import data_root
+from ..hrc import scoring
+from .regress import format_table, gains_to_check, higher_is_better, verdict
+
 FORMAT = "urhrc-regress-recordings"
 #: absolute tolerances per metric (fraction, ms, count): one missed push of four is worse, one more
 #: false episode is worse
@@ -49,7 +57,6 @@ class GateError(ValueError):
 
 
 def _resolve(base: Path, text: str) -> Path:
-    from ..io.paths import data_root
     s = str(text).replace("${data}", str(data_root()))
     p = Path(os.path.expanduser(s))
     return p if p.is_absolute() else (base / p)
@@ -68,7 +75,7 @@ def load(path) -> dict:
                         f"'{FORMAT}'") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("recordings"), list):
         raise GateError(f"--recordings '{p}' is not a '{FORMAT}' file (no 'format' / 'recordings'); fix: see "
-                        "urhrc/detect/gate.py for the layout")
+                        "urhrc/tune/gate.py for the layout")
     base = p.resolve().parent
     out = []
     for k, e in enumerate(doc["recordings"]):
@@ -93,14 +100,9 @@ def load(path) -> dict:
 
 def run_one(entry: dict, gains: dict | None = None, override: str | None = None) -> dict:
     """``urhrc detect``'s metrics of one entry (with ``gains`` / ``override`` instead of its own gains)."""
-    from .. import io
-    from ..io.events import read_events
-    from ..io.gains import load as load_gains
-    from ..tune.regress import resolve_gains
-    from . import core, score
     g = load_gains(entry["gains"]) if gains is None else gains
     if override:
-        g = resolve_gains({}, g, override)
+        g = gains_to_check({}, g, override)
     robot, gsplit, extra = core.resolve(entry["robot"], g)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -108,7 +110,7 @@ def run_one(entry: dict, gains: dict | None = None, override: str | None = None)
     rate = core.recording_rate(ds.t, None, name=f"'{entry['recording']}'")
     res = core.run_detection(robot, gsplit, rate, core.dataset_arrays(ds), extra)
     evs = read_events(entry["events"]) if entry.get("events") else []
-    m = score.score_events(ds.t, res["contact"], res["link"], evs)
+    m = scoring.score_events(ds.t, res["contact"], res["link"], evs)
     d = [x for x in m["delays_s"] if x is not None]
     out = {"false_alarm_time": float(m["false_alarm_fraction"]), "false_episodes": float(m["false_episodes"]),
            "contact_fraction": float(m["contact_fraction"])}
@@ -121,7 +123,6 @@ def run_one(entry: dict, gains: dict | None = None, override: str | None = None)
 
 def compare(doc: dict, results: list[dict]) -> list[dict]:
     """Rows ``{"recording", "metric", "baseline", "now", "tolerance", "verdict"}`` of every gated metric."""
-    from ..tune.regress import _higher, verdict
     tol = {**DEFAULT_TOLERANCE, **(doc.get("tolerance") or {})}
     rows = []
     for e, m in zip(doc["recordings"], results):
@@ -132,13 +133,12 @@ def compare(doc: dict, results: list[dict]) -> list[dict]:
             o = float("nan") if old.get(k) is None else float(old[k])
             n = float("nan") if m.get(k) is None else float(m[k])
             rows.append({"recording": e["name"], "metric": k, "baseline": old.get(k), "now": m.get(k),
-                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k])), "higher_is_better": _higher(k)})
+                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k])), "higher_is_better": higher_is_better(k)})
     return rows
 
 
 def format_rows(rows: list[dict]) -> str:
     """The plain-text table of :func:`compare` (recording, metric, baseline, now, tolerance, verdict)."""
-    from ..tune.regress import format_table
     return format_table(rows, lead="recording")
 
 
