@@ -35,9 +35,10 @@ def test_metrics_planted():
     # row 1 (holding): episode on link 2, 60 N, t 2-3 s, detected 200 ms late, isolated as 1 (wrong)
     lc[1, 200:300] = True; ll[1, 200:300] = 2; F[1, 200:300] = 60.0; prof[1, 200:300] = 2
     dc[1, 220:320] = True; dl[1, 220:320] = 1
-    # row 1: a false alarm at t = 7 s (contact-free), and a detection within the grace period (no FA)
+    # row 1: a false alarm at t = 7 s (contact-free), and a flag 0.4 s after the episode ends: an
+    # episode overlapping no labelled one, a false alarm too (urhrc detect's false episode)
     dc[1, 700:710] = True
-    dc[1, 340:345] = True                       # 0.4 s after the episode ends: inside 0.5 s grace
+    dc[1, 340:345] = True
     # row 2 (holding, polishing 0-10 s): two false alarms during polishing
     pol = np.zeros((B, T), bool); pol[2] = True
     dc[2, 300:305] = True; dc[2, 800:805] = True
@@ -52,35 +53,31 @@ def test_metrics_planted():
     assert m["isolation_accuracy"] == 0.5
     assert m["delay_median_ms"] == pytest.approx(125.0)
     assert m["delay_p95_ms"] == pytest.approx(50 + 0.95 * 150)
-    assert m["false_alarms"] == 3
-    # contact-free time: all ticks minus episodes+grace minus the first 0.1 s (11 ticks) per row
-    free = np.ones((B, T), bool)
-    for b, k0, k1 in [(0, 100, 200), (0, 500, 600), (1, 200, 300)]:
-        free[b, k0:k1 + 50] = False
-    free[:, :11] = False
-    h = free.sum() * dt / 3600
-    assert m["contact_free_hours"] == pytest.approx(h)
-    assert m["false_alarms_per_hour"] == pytest.approx(3 / h)
-    assert m["false_alarms_per_hour_polishing"] == pytest.approx(2 / (free[2].sum() * dt / 3600))
-    assert m["false_alarms_per_hour_idle"] == pytest.approx(1 / (free[1].sum() * dt / 3600))
-    assert m["false_alarms_per_hour_motion"] == 0.0
-    # false-alarm time, no grace: every flagged tick outside an episode (after the first 11 ticks)
-    # counts, the 10 + 20 + 5 ticks flagged after the two detected episodes too
+    assert m["false_alarms"] == 4
+    # contact-free time: every tick outside a labelled episode (each tick stands for dt)
     outside = ~lc
-    outside[:, :11] = False
+    h = outside.sum() * dt / 3600
+    assert m["contact_free_hours"] == pytest.approx(h)
+    assert m["false_alarms_per_hour"] == pytest.approx(4 / h)
+    assert m["false_alarms_per_hour_polishing"] == pytest.approx(2 / (outside[2].sum() * dt / 3600))
+    assert m["false_alarms_per_hour_idle"] == pytest.approx(2 / (outside[1].sum() * dt / 3600))
+    assert m["false_alarms_per_hour_motion"] == 0.0
+    # false-alarm time: every flagged tick outside an episode counts, the 10 + 20 + 5 ticks flagged
+    # after the two detected episodes too
     assert m["false_alarm_time"] == pytest.approx((10 + 20 + 5 + 10 + 5 + 5) / outside.sum())
     after = np.zeros((B, T), bool)
     for b, k1 in [(0, 200), (0, 600), (1, 300)]:
         after[b, k1:k1 + 50] = True
     assert m["false_alarm_time_after"] == pytest.approx((10 + 20 + 5) / after.sum())
-    # ... the number urhrc detect reports on a labelled recording (its own scorer, row 1 alone)
+    # ... the numbers urhrc detect reports on a labelled recording (its own scorer, row 1 alone)
     from urhrc.hrc.scoring import score_events
     t = np.arange(T) * dt
-    keep = slice(11, T)
-    sc = score_events(t[keep], dc[1, keep], dl[1, keep], [{"t_start": 2.0, "t_end": 3.0}])
+    sc = score_events(t, dc[1], dl[1], [{"t_start": 2.0, "t_end": 3.0, "link": 2}])
     m1 = mt.compute(dt, dc[1:2], dl[1:2], lc[1:2], ll[1:2], F[1:2], grace=0.5, skip=0.1)
-    assert m1["false_alarm_time"] == pytest.approx(sc["false_alarm_fraction"], abs=1.5 / T)
-    assert sc["false_alarm_fraction"] > 0.03          # 35 flagged ticks of ~890: not a vacuous match
+    assert m1["false_alarm_time"] == pytest.approx(sc["false_alarm_fraction"], abs=1e-12)
+    assert m1["false_alarms"] == sc["false_episodes"] == 2 and m1["delay_median_ms"] == pytest.approx(1e3 * sc["delay_median_s"])
+    assert m1["isolation_accuracy"] == sc["isolation_accuracy"] == 0.0
+    assert sc["false_alarm_fraction"] > 0.03          # 35 flagged ticks of 900: not a vacuous match
     # table renders every row
     txt = mt.table({"a": m, "b": m}, markdown=True)
     assert "detection rate" in txt and txt.count("\n") > 15

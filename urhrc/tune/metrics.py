@@ -1,27 +1,27 @@
 """Metrics of contact detection and of the admittance task on labelled batched rollouts (numpy, host).
 
-Definitions (``dt`` the control period, ``grace`` [s] the time after a contact ends during
-which a detection still counts for it and no false alarm is counted):
+Detection is scored by :mod:`urhrc.hrc.scoring` (``urhrc detect``'s definitions), with each row's
+labelled episodes as its events. With ``dt`` the control period and tick ``k`` at time ``k dt``:
 
-* **episode**: a maximal run of ticks with ``labels.contact`` in one row. Its class: the
-  true link (2..6), the peak force ``max ||F_c||`` (bins ``FORCE_BINS`` [N]) and the
-  profile (impulse, ramp or sustained push, from the scenario slot it lies in).
-* **detected**: the detector's (debounced) ``contact`` flag is on at some tick in
-  ``[start, end + grace)``; **delay**: first such tick minus the episode's first labelled
-  tick [ms] (median and 95th percentile over detected episodes). Ramps count their ramp.
-* **isolation accuracy**: detected episodes whose isolated link (largest during the window)
-  equals the true link.
-* **false alarm**: a rising edge of the ``contact`` flag at a contact-free tick (no episode
-  and not within ``grace`` after one; the first ``skip`` seconds of a row are ignored).
-* **false-alarm time**: the fraction of the time outside every episode (after ``skip``) that
-  the flag is on, with no grace: a flag held on after a contact ends counts, as in
-  ``urhrc detect``'s score of a labelled recording (:func:`urhrc.detect.score.score_events`), so the
-  two are the same number on simulated and on real data. ``false_alarm_time_after`` is the
-  same fraction over the first ``grace`` seconds after each episode only (the release).
-  Rates per hour of contact-free operation, split into nominal motion (moving rows, no
-  polishing), polishing (polishing wrench on, up to 35 N) and idle holding.
+* **episode** (a labelled contact): a maximal run of ticks with ``labels.contact`` in one row,
+  the event ``[t_start, t_end)`` of :mod:`urhrc.hrc.scoring`. Its class: the true link (its most
+  frequent label, 2..6), the peak force ``max ||F_c||`` (bins ``FORCE_BINS`` [N]) and the profile
+  (impulse, ramp or sustained push, from the scenario slot it lies in).
+* **detected**: a detector episode (a run of the debounced ``contact`` flag) *begins* in
+  ``[t_start - pre, t_end]``; **delay**: its onset minus ``t_start``, at least 0 [ms] (median
+  and 95th percentile over detected episodes). A flag already on from before counts as missed.
+* **isolation accuracy**: detected episodes whose detector episode's link (its largest) equals
+  the true link.
+* **false alarm**: a detector episode that overlaps no labelled episode (``urhrc detect``'s false
+  episode); per hour of the time outside every labelled episode, split by where it begins:
+  nominal motion (moving rows, no polishing), polishing (polishing wrench on, up to 35 N) and
+  idle holding.
+* **false-alarm time**: the flagged time outside every labelled episode over that time
+  (``urhrc detect``'s ``false_alarm_fraction``). ``false_alarm_time_after``: the same fraction over
+  the first ``grace`` seconds after each episode only (the release; not one of detect's figures).
 * **polishing position error**: ``||p - p_d||`` on contact-free polishing ticks of holding
-  rows [mm] (RMS and max).
+  rows [mm] (RMS and max; contact-free: outside every episode and the ``grace`` seconds after it,
+  after the first ``skip`` seconds).
 * **reorientation rate**: for sustained pushes on holding rows, the flange rotation angle
   between the episode's first and last tick over its duration [deg/s] (median).
 """
@@ -31,6 +31,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..hrc import scoring
+from ..hrc.scoring import PRE
 from ..io.documents import jsonable  # noqa: F401  (re-exported: metrics files are written through it)
 
 FORCE_BINS = ((5.0, 20.0), (20.0, 40.0), (40.0, 80.0))
@@ -67,7 +69,7 @@ def _rate(x):
 
 def compute(dt: float, det_contact, det_link, lab_contact, lab_link, lab_force, *, polishing=None,
             moving=None, profile=None, p=None, p_d=None, rot_angle: Callable | None = None,
-            grace: float = 0.5, skip: float = 0.1) -> dict:
+            grace: float = 0.5, skip: float = 0.1, pre: float = PRE) -> dict:
     """Metrics from detector outputs and labels (see the module docstring).
 
     Args:
@@ -80,7 +82,9 @@ def compute(dt: float, det_contact, det_link, lab_contact, lab_link, lab_force, 
       profile: (B, T) int profile code of the active contact slot (-1 none; default all -1).
       p, p_d: (B, T, 3) flange position and (B, 3) its set point [m] (position error).
       rot_angle: ``f(rows, k0, k1) -> (E,) [rad]`` flange rotation between ticks (reorientation).
-      grace, skip: [s].
+      grace: [s] after an episode (false_alarm_time_after, the polishing error's contact-free ticks).
+      skip: [s] at the start of a row left out of the polishing error and false_alarm_time_after.
+      pre: [s] how early a detector episode may begin and still detect (:data:`urhrc.hrc.scoring.PRE`).
 
     Returns:
       dict of floats (NaN where a metric has no samples) and per-class dicts.
@@ -96,22 +100,40 @@ def compute(dt: float, det_contact, det_link, lab_contact, lab_link, lab_force, 
     mov = np.zeros(B, bool) if moving is None else np.asarray(moving, bool).reshape(B)
     prof = np.full((B, T), -1) if profile is None else np.asarray(profile)
     g = int(round(grace / dt))
+    t = np.arange(T) * dt
     rows, ks, ke = episodes(lc)
     E = rows.size
-    detected = np.zeros(E, bool)
-    delay = np.full(E, np.nan)
-    iso = np.zeros(E, bool)
     link = np.zeros(E, int); peak = np.zeros(E); eprof = np.full(E, -1)
     for i, (b, k0, k1) in enumerate(zip(rows, ks, ke)):
-        win = dc[b, k0:min(k1 + g, T)]
         link[i] = int(np.bincount(ll[b, k0:k1]).argmax())
         peak[i] = fn[b, k0:k1].max()
         pv = prof[b, k0:k1]
         eprof[i] = int(np.bincount(pv[pv >= 0]).argmax()) if np.any(pv >= 0) else -1
-        if win.any():
-            detected[i] = True
-            delay[i] = np.argmax(win) * dt
-            iso[i] = dl[b, k0:min(k1 + g, T)].max() == link[i]
+    # urhrc detect's score of every row against its labelled episodes
+    detected = np.zeros(E, bool)
+    delay = np.full(E, np.nan)
+    iso = np.zeros(E, bool)
+    per, fa_rows = [], np.zeros(B, int)
+    cats = {"motion": mov[:, None] & ~pol, "polishing": pol, "idle": ~mov[:, None] & ~pol}
+    fa_cat = dict.fromkeys(cats, 0)
+    for b in range(B):
+        sel = np.flatnonzero(rows == b)
+        evs = [{"t_start": float(t[ks[i]]), "t_end": float(t[ke[i]] if ke[i] < T else t[-1]), "link": int(link[i])}
+               for i in sel]
+        s = scoring.score_events(t, dc[b], dl[b], evs, pre=pre)
+        per.append(s)
+        for j, i in enumerate(sel):
+            if s["delays_s"][j] is not None:
+                detected[i] = True
+                delay[i] = s["delays_s"][j]
+                iso[i] = s["isolated_links"][j] == link[i]
+        for e in scoring.episodes(t, dc[b], dl[b]):
+            if not any(e["t_start"] < ev["t_end"] and e["t_end"] > ev["t_start"] for ev in evs):
+                k = int(np.searchsorted(t, e["t_start"]))
+                fa_rows[b] += 1
+                for nm, m in cats.items():
+                    fa_cat[nm] += int(m[b, k])
+    pooled = scoring.pooled(per)
     out: dict[str, Any] = {"n_episodes": int(E), "detection_rate": _rate(detected)}
     out["detection_rate_by_link"] = {str(j): _rate(detected[link == j]) for j in range(1, 7) if np.any(link == j)}
     out["detection_rate_by_force"] = {f"{lo:g}-{hi:g} N": _rate(detected[(peak >= lo) & (peak < hi + 1e-9)])
@@ -124,25 +146,26 @@ def compute(dt: float, det_contact, det_link, lab_contact, lab_link, lab_force, 
     dd = delay[detected] * 1e3
     out["delay_median_ms"] = float(np.median(dd)) if dd.size else float("nan")
     out["delay_p95_ms"] = float(np.percentile(dd, 95)) if dd.size else float("nan")
-    # false alarms
-    free = ~busy_mask(lc, g)
-    free[:, : int(round(skip / dt)) + 1] = False
-    rise = dc & ~np.concatenate([np.zeros((B, 1), bool), dc[:, :-1]], 1)
-    fa = rise & free
-    cats = {"motion": free & mov[:, None] & ~pol, "polishing": free & pol, "idle": free & ~mov[:, None] & ~pol}
-    hours = free.sum() * dt / 3600.0
-    out["contact_free_hours"] = float(hours)
+    # false alarms: detector episodes that overlap no labelled episode, per hour outside every episode
+    w = np.stack([scoring.row_durations(t)] * B)
     outside = ~lc
-    outside[:, : int(round(skip / dt)) + 1] = False
-    after = outside & busy_mask(lc, g)
-    out["false_alarm_time"] = float((dc & outside).sum() / outside.sum()) if outside.any() else float("nan")
-    out["false_alarm_time_after"] = float((dc & after).sum() / after.sum()) if after.any() else float("nan")
-    out["false_alarms"] = int(fa.sum())
-    out["false_alarms_per_hour"] = float(fa.sum() / hours) if hours > 0 else float("nan")
+    hours = float((w * outside).sum()) / 3600.0
+    out["contact_free_hours"] = hours
+    out["false_alarm_time"] = float(pooled["false_alarm_fraction"]) if outside.any() else float("nan")
+    out["false_alarms"] = int(fa_rows.sum())
+    out["false_alarms_per_hour"] = float(fa_rows.sum() / hours) if hours > 0 else float("nan")
     for nm, m in cats.items():
-        h = m.sum() * dt / 3600.0
-        out[f"false_alarms_per_hour_{nm}"] = float((fa & m).sum() / h) if h > 0 else float("nan")
+        h = float((w * (outside & m)).sum()) / 3600.0
+        out[f"false_alarms_per_hour_{nm}"] = float(fa_cat[nm] / h) if h > 0 else float("nan")
+    # the release: flagged time in the first grace seconds after each episode (after skip)
+    k_skip = int(round(skip / dt)) + 1
+    out_skip = outside.copy()
+    out_skip[:, :k_skip] = False
+    after = out_skip & busy_mask(lc, g)
+    out["false_alarm_time_after"] = float((dc & after).sum() / after.sum()) if after.any() else float("nan")
     # admittance task
+    free = ~busy_mask(lc, g)
+    free[:, :k_skip] = False
     if p is not None and p_d is not None:
         m = free & pol & ~mov[:, None]
         e = np.linalg.norm(np.asarray(p) - np.asarray(p_d)[:, None, :], axis=-1)[m] * 1e3
@@ -195,11 +218,11 @@ def from_traces(prob, traces, scen, grace: float = 0.5) -> dict:
 TABLE_ROWS = (("detection_rate", "detection rate", "{:.3f}"),
               ("detection_rate_moving", "  while moving (collisions)", "{:.3f}"),
               ("detection_rate_holding", "  while holding (pushes)", "{:.3f}"),
-              ("false_alarms_per_hour", "false alarms / h (contact-free)", "{:.1f}"),
+              ("false_alarms_per_hour", "false alarms / h (false episodes, contact-free)", "{:.1f}"),
               ("false_alarms_per_hour_motion", "  during nominal motion", "{:.1f}"),
               ("false_alarms_per_hour_polishing", "  during polishing (<= 35 N)", "{:.1f}"),
               ("false_alarms_per_hour_idle", "  holding, idle", "{:.1f}"),
-              ("false_alarm_time", "false-alarm time (no grace, as urhrc detect)", "{:.4f}"),
+              ("false_alarm_time", "false-alarm time (as urhrc detect)", "{:.4f}"),
               ("false_alarm_time_after", "  within the grace after a contact", "{:.4f}"),
               ("isolation_accuracy", "isolation accuracy", "{:.3f}"),
               ("delay_median_ms", "delay median [ms]", "{:.0f}"),
