@@ -15,8 +15,10 @@ Rows: model-made recordings at rest of the committed model ``data/models/ur10e_f
 (the recorded-like rows of ``tests/tune/test_evaluate.py``). Candidates: ``data/gains/ur10e_rest.json``
 with every threshold scaled by P factors from 0.5 to 2.
 
-One Markdown table (device, batch, dtype, admittance, compile, best time, candidate-row-ticks/s, the
-detect loop's rate and the ratio); the load average before and after.
+One Markdown table (device, batch, dtype, admittance, compile, best wall time, candidate-row-ticks/s
+by wall clock and per CPU-second of this process (its threads summed: the rate on one free core, a
+lower bound on two; less sensitive to other jobs on a shared machine), the detect loop's rate by
+wall clock and the ratio); the load average before and after.
 
     python benchmarks/bench_evaluate.py [--P 1,16,64] [--R 8] [--T 2000] [--dtype float64,float32]
                                          [--admittance both] [--reps 3] [--loop-p 2]
@@ -109,7 +111,7 @@ def main(argv=None):
         loop_res.append(score.pooled(per))
     loop_rate = a.loop_p * a.R * a.T / t_loop
     lines = ["| device | batch P x R x T | dtype | admittance | compile [s] | best [s] | cand-row-ticks/s "
-             "| detect loop ticks/s | ratio |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
+             "| per CPU-second | detect loop ticks/s | ratio |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
     dev = f"{jax.default_backend()} ({os.cpu_count()} cores)"
     adms = {"on": [True], "off": [False], "both": [False, True]}[a.admittance]
     for dtype in a.dtype.split(","):
@@ -120,11 +122,12 @@ def main(argv=None):
                 t0 = time.perf_counter()
                 m = jax.block_until_ready(ev.evaluate(robot, batch, rws, rate=RATE, base=g, admittance=adm))
                 comp = time.perf_counter() - t0
-                best = np.inf
+                best = cpu = np.inf
                 for _ in range(a.reps):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     jax.block_until_ready(ev.evaluate(robot, batch, rws, rate=RATE, base=g, admittance=adm))
                     best = min(best, time.perf_counter() - t0)
+                    cpu = min(cpu, time.process_time() - c0)
                 rate = P * a.R * a.T / best
                 if dtype == "float64":             # the same numbers as the detect loop
                     for k, pl in enumerate(loop_res[:P]):
@@ -135,7 +138,7 @@ def main(argv=None):
                                   f"{m.false_alarm_fraction[k]} vs detect {pl}", file=sys.stderr)
                             return 1
                 lines.append(f"| {dev} | {P} x {a.R} x {a.T} | {dtype} | {'on' if adm else 'off'} | {comp:.1f} | "
-                             f"{best:.3f} | {rate:.3g} | {loop_rate:.3g} | {_x(rate / loop_rate)} |")
+                             f"{best:.3f} | {rate:.3g} | {P * a.R * a.T / cpu:.3g} | {loop_rate:.3g} | {_x(rate / loop_rate)} |")
                 print(lines[-1], file=sys.stderr)
     print(f"rows: {a.R} x {a.T} ticks at {RATE:g} Hz, {n_ev} planted pushes; detect loop timed on {a.loop_p} "
           f"candidate(s) x {a.R} rows (float64), agreeing with evaluate on detections, false episodes and "

@@ -14,7 +14,7 @@ from urhrc.detect.synthetic import plant_push  # noqa: E402
 import urhrc.tune.evaluate as ev  # noqa: E402
 from urhrc.tune.regress import scale_thresholds  # noqa: E402
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.usefixtures("x64"), pytest.mark.slow]   # two compiled programs, ~60 s CPU
 
 
 @pytest.fixture(scope="module")
@@ -22,19 +22,20 @@ def case():
     robot = real_model()
     rng = np.random.default_rng(4)
     recs, evs = [], []
-    for i, (N, pushes) in enumerate(((1500, 2), (1200, 1), (900, 0))):
+    for i, (N, pushes) in enumerate(((1000, 2), (800, 1), (700, 0))):
         a = at_rest(robot, N=N, q0=Q0 + 0.05 * i, noise=0.03 + 0.02 * i, seed=i)
         e = []
         for k in range(pushes):
-            a, one = plant_push(a, robot, 2.0 + 6.0 * k, int(rng.integers(2, 7)), rng.uniform(-0.2, 0.2, 3),
+            a, one = plant_push(a, robot, 1.5 + 4.5 * k, int(rng.integers(2, 7)), rng.uniform(-0.2, 0.2, 3),
                                 rng.standard_normal(3) * 25.0, offset=rng.uniform(-0.5, 0.5, 6), rebound=0.2,
                                 tremor=0.05, seed=k)
             e.append(one)
         recs.append(a)
         evs.append(e)
     g = _gains_file()
-    cands = [g, scale_thresholds(g, 0.6), scale_thresholds(g, 1.8), {**g, "G": 8.0}]
-    rows = ev.rows_from_recordings(recs, evs)
+    cands = [g, scale_thresholds(g, 0.6), scale_thresholds(g, 1.8), {**g, "G": 8.0, "r_th": 4.0}]
+    pol = [np.ones(len(recs[0]["t"]), bool), None, None]          # row 0: polishing outside its pushes
+    rows = ev.rows_from_recordings(recs, evs, polishing=pol)
     m = ev.evaluate(robot, cands, rows, rate=RATE, base=g)
     return robot, recs, evs, cands, m
 
@@ -68,3 +69,42 @@ def test_evaluate_equals_urhrc_detect(case):
     # the candidates differ (the test is not vacuous): lower thresholds flag more, higher miss more
     assert float(m.false_alarm_fraction[1]) > float(m.false_alarm_fraction[0])
     assert int(m.detections[2]) <= int(m.detections[0])
+
+
+def test_admittance_figures_equal_the_step(case):
+    """The commanded polishing speed and reorientation rate equal those of ``HRCStep.update`` (the
+    whole step, eq. (5) with its limits) scanned over row 0 for the last candidate."""
+    import jax
+    import jax.numpy as jnp
+    from urhrc.hrc import Measurement
+    from urhrc.hrc.gains import build_step, step_params
+    from urhrc.model.kinematics import flange_pose, jacobian
+    robot, recs, evs, cands, m = case
+    a, e, g = recs[0], evs[0], cands[-1]
+    step = build_step(robot, g, RATE)
+    p = step_params(g, 6)
+    q = jnp.asarray(a["q"])
+    p = p._replace(admittance=p.admittance._replace(p_d=flange_pose(step.robot, q[0])[:3, 3]))
+
+    def run(q, qd, cur, w, t):
+        st = step.init(q[0], qd[0], t0=t[0], wrench=w[0][None, :], params=p)
+
+        def body(st, x):
+            m_ = Measurement(t=x[4], q=x[0], qd=x[1], current=x[2], wrench=x[3], wrench_valid=jnp.ones((), bool))
+            st, cmd, _ = step.update(st, m_, p, now=x[4])
+            J = jacobian(step.robot, x[0])
+            return st, (jnp.linalg.norm(J[:3] @ cmd), jnp.linalg.norm(J[3:] @ cmd))
+        return jax.lax.scan(body, st, (q[1:], qd[1:], cur[1:], w[1:], t[1:]))[1]
+    v, w = (np.asarray(x) for x in jax.jit(run)(*(jnp.asarray(a[k]) for k in ("q", "qd", "current", "wrench", "t"))))
+    t = a["t"][1:]
+    inside = np.zeros(len(t), bool)
+    for ev_ in e:
+        inside |= (t >= ev_["t_start"]) & (t < ev_["t_end"])
+    assert inside.sum() > 50 and np.degrees(np.median(w[inside])) > 0.1          # the push reorients
+    r1 = ev.evaluate(robot, [g], ev.rows_from_recordings([a], [e], polishing=[np.ones(len(a["t"]), bool)]),
+                     rate=RATE, base=cands[0])
+    assert float(r1.reorient_deg_per_s[0]) == pytest.approx(np.degrees(np.median(w[inside])), rel=1e-9)
+    assert float(r1.polish_speed_rms_mm_s[0]) == pytest.approx(1e3 * np.sqrt(np.mean(v[~inside] ** 2)), rel=1e-9)
+    assert float(r1.polish_speed_max_mm_s[0]) == pytest.approx(1e3 * v[~inside].max(), rel=1e-9)
+    # in the P x R program the row-0 figures are those of the only polishing row
+    assert float(m.polish_speed_rms_mm_s[-1]) == pytest.approx(float(r1.polish_speed_rms_mm_s[0]), rel=1e-9)
