@@ -1,18 +1,13 @@
 """The exact evaluator against ``urhrc detect``: P candidates x R recorded-like rows with planted
 pushes, in one program; every number equals detect's replay scored by detect's own scoring."""
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from detect_harness import Q0, RATE, _gains_file, at_rest, detect, real_model
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from detect_harness import Q0, RATE, _gains_file, at_rest, detect, real_model  # noqa: E402
-
-from urhrc.hrc import scoring as score  # noqa: E402
-from urhrc.detect.synthetic import plant_push  # noqa: E402
-import urhrc.tune.evaluate as ev  # noqa: E402
-from urhrc.tune.regress import scale_thresholds  # noqa: E402
+import urhrc.tune.evaluate as ev
+from urhrc.detect.synthetic import plant_push
+from urhrc.hrc import scoring as score
+from urhrc.tune.regress import scale_thresholds
 
 pytestmark = [pytest.mark.usefixtures("x64"), pytest.mark.slow]   # two compiled programs, ~60 s CPU
 
