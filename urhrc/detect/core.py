@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 
 from ..hrc.gains import build_step
+from ..io.gains import validate as validate_gains
+from ..model.store import resolve_model
 from ..hrc.gains import step_params as gains_params
 
 
@@ -53,13 +55,14 @@ def split_gains(gains: dict | None) -> tuple[dict, dict]:
 
 
 def resolve(robot, gains) -> tuple[Any, dict, dict]:
-    """``(Robot, resolved schema gains, detector extras)`` from what the CLI was given."""
-    from ..runtime.export import resolve_gains, resolve_robot
-    robot = resolve_robot(robot)
+    """``(Robot, validated gains, detector extras)`` from what the CLI was given: a Robot, name or model
+    folder (:func:`urhrc.model.store.resolve_model`) and a gains dict (:func:`urhrc.io.gains.validate`,
+    :class:`~urhrc.io.gains.GainsError` naming the field)."""
+    robot = resolve_model(robot)
     if isinstance(gains, (str, bytes)) or hasattr(gains, "__fspath__"):
         raise TypeError("resolve: pass the gains as a dict (the CLI reads the file)")
     core, extra = split_gains(gains)
-    return robot, resolve_gains(core, robot.n), extra
+    return robot, validate_gains(core, robot.n), extra
 
 
 def step_params(step, gains: dict, extra: dict, n: int):
