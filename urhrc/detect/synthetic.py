@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.kinematics import contact_torque
+
 
 def push_profile(t, t0, rise, hold, fall):
     """(N,) in [0, 1]: raised-cosine rise over ``rise`` s from ``t0``, ``hold`` s at 1, fall over ``fall`` s."""
@@ -25,14 +27,6 @@ def push_profile(t, t0, rise, hold, fall):
     dn = (t >= b) & (t < c)
     u[dn] = 0.5 + 0.5 * np.cos(np.pi * (t[dn] - b) / fall)
     return u
-
-
-def contact_torque(robot, q, link: int, point, force):
-    """``tau_c = J_c^T F`` (n,) [N m] of a force (3,) [N] at ``point`` (3,) in DH frame ``link`` (eq. (2))."""
-    import jax.numpy as jnp
-    from ..model.kinematics import point_jacobian
-    J = point_jacobian(robot, jnp.asarray(q, float), int(link), jnp.asarray(point, float))
-    return np.asarray(J[:3].T @ jnp.asarray(force, float))
 
 
 def plant_push(arrays: dict, robot, t0: float, link: int, point, force, rise=0.25, hold=0.5, fall=0.12,
@@ -58,7 +52,7 @@ def plant_push(arrays: dict, robot, t0: float, link: int, point, force, rise=0.2
     """
     t = np.asarray(arrays["t"], float)
     q0 = np.asarray(arrays["q"][0])
-    tau = contact_torque(robot, q0, link, point, force)
+    tau = np.asarray(contact_torque(robot, q0, int(link), np.asarray(point, float), np.asarray(force, float)))
     u = push_profile(t, t0, rise, hold, fall)
     rng = np.random.default_rng(seed)
     if tremor > 0:

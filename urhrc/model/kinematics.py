@@ -155,6 +155,27 @@ def point_jacobian(robot: Robot, q, link, point):
     return _jacobian_at(poses, link, p, robot.n)
 
 
+def contact_torque(robot: Robot, q, link, point, force, moment=None):
+    """Joint torque of a contact, eq. (2): ``tau_c = J_c^T [F; M]`` (n,) [N m].
+
+    Args:
+      robot: the robot; q: (n,) joint positions [rad].
+      link: link 1..n the contact is on (int, may be traced).
+      point: (3,) contact point in DH frame ``link`` [m].
+      force: (3,) contact force, base axes [N]; moment: (3,) moment about the point, base axes
+        [N m], or None (a point contact).
+
+    The one contact torque of the library: the plant's ground truth, the runtime's simulated
+    contacts and the pushes planted into recordings use it.
+    """
+    q = _check_q(robot, q)
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(jnp.result_type(float))
+    J = point_jacobian(robot, q, link, point)
+    tau = J[:3].T @ jnp.asarray(force, q.dtype)
+    return tau if moment is None else tau + J[3:].T @ jnp.asarray(moment, q.dtype)
+
+
 def point_position(robot: Robot, q, link, point):
     """Base-frame position (3,) [m] of a point given in DH frame ``link``."""
     T = frame_poses(robot, q)[link]

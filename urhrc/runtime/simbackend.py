@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..model.kinematics import contact_torque as model_contact_torque
 from ..model.kinematics import dh_transform, flange_pose, linear_jacobian
 from ..sim.plant import Plant
 from ..sim.truth import paper_truth
@@ -179,15 +180,18 @@ class PlantDriver:
 
 
 def contact_torque(h: PlantDriver, contact: Contact):
-    """``J_c^T F_c`` (6,) [N m] of a :class:`Contact` at the plant's current state, from MuJoCo's
-    ``mj_jac`` (independent of urhrc's kinematics)."""
-    import mujoco
-    jp, jr = np.zeros((3, 6)), np.zeros((3, 6))
-    body = h.plant.body_ids[5 if contact.link == 0 else contact.link - 1]
-    mujoco.mj_jac(h.plant.mjmodel(h.dt / h.decimation), h._d, jp, jr, h.point_world(contact.link, contact.point),
-                  body)
-    mom = np.zeros(3) if contact.moment is None else np.asarray(contact.moment, float)
-    return jp.T @ np.asarray(contact.force, float) + jr.T @ mom
+    """``J_c^T [F_c; M_c]`` (6,) [N m] of a :class:`Contact` at the plant's current (true) state, in
+    float64: :func:`urhrc.model.kinematics.contact_torque` on the simulated arm (a contact on the
+    part, link 0, acts at its point in the flange frame, i.e. on link 6)."""
+    r = h.robot
+    link, point = int(contact.link), np.asarray(contact.point, float)
+    if link == 0:
+        fl = np.asarray(r.flange, float)
+        link, point = r.n, fl[:3, :3] @ point + fl[:3, 3]
+    with jax.enable_x64(True):
+        return np.asarray(model_contact_torque(r, np.asarray(h.q, np.float64), link, point,
+                                               np.asarray(contact.force, np.float64),
+                                               None if contact.moment is None else np.asarray(contact.moment, float)))
 
 
 # -- scenarios of the paper's Fig. 14 ------------------------------------------------------------

@@ -55,7 +55,7 @@ Measurements (:class:`~urhrc.hrc.types.Measurement`): q, qd (+ noise), motor cur
 wrench in the sensor frame = polishing wrench + weight of ``truth.tool`` + ``ft_bias`` +
 noise (``truth.tool`` is behind the sensor, so it is in both the joint loads and the F/T
 reading; whatever ``truth.robot.payload`` holds is in the joint loads only). Ground truth (:class:`Labels`) is computed with urhrc's own
-kinematics (``tau_c = J_c^T F_c`` from :func:`urhrc.point_jacobian`).
+kinematics (``tau_c = J_c^T F_c``, :func:`urhrc.model.kinematics.contact_torque`).
 """
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ from ..model.catalog import ur10
 from ..model.dynamics import friction_torque
 from ..model import effects as fx
 from ..model.effects import EffectInput
-from ..model.kinematics import frame_poses, point_jacobian
+from ..model.kinematics import contact_torque, frame_poses
 from ..model.mujoco_model import build_mjmodel
 from ..model.robot import Robot, validate
 from .scenarios import Load
@@ -235,16 +235,14 @@ def labels_and_wrench(truth: Truth, q, load: Load) -> Labels:
     Rk = poses[link][:3, :3]
     F = Rk @ load.force_local.astype(dt) + load.force_world.astype(dt)
     F = jnp.where(load.contact, F, 0.0)
-    Jc = point_jacobian(r, q, link, load.point.astype(dt))
-    tau_c = Jc[:3].T @ F
+    tau_c = contact_torque(r, q, link, load.point.astype(dt), F)
     fl = jnp.asarray(r.flange, dt)
     Tf = poses[-1] @ fl
     Ts = Tf @ jnp.asarray(r.sensor, dt)
     pe_dh = fl[:3, :3] @ load.ee_point.astype(dt) + fl[:3, 3]
     pe = Tf[:3, :3] @ load.ee_point.astype(dt) + Tf[:3, 3]
-    Je = point_jacobian(r, q, r.n, pe_dh)
     Fe, Me = load.ee_force.astype(dt), load.ee_moment.astype(dt)
-    tau_e = Je[:3].T @ Fe + Je[3:].T @ Me
+    tau_e = contact_torque(r, q, r.n, pe_dh, Fe, Me)
     m_t = jnp.asarray(truth.tool.mass, dt)
     ct = Tf[:3, :3] @ jnp.asarray(truth.tool.com, dt) + Tf[:3, 3]
     W = m_t * fx.effective_gravity(r, dt)                   # a tilted base turns gravity
