@@ -60,7 +60,7 @@ def main(argv=None):
     t_nm = time.perf_counter() - t0
     n_fr = sum(len(v) for v in qds)
     # inverse dynamics on the friction experiments' samples: RNEA vs vmapped autodiff
-    from urhrc.identify._common import rigid_body_torque
+    from urhrc.model.evaluate import rigid_torque
     from urhrc.identify.filtering import prepare
     with jax.enable_x64(True):
         ps = [prepare(d) for d in fx]
@@ -71,11 +71,11 @@ def main(argv=None):
         t0 = time.perf_counter()
         ref = np.asarray(ad(*args))
         t_ad = time.perf_counter() - t0
-        got = rigid_body_torque(nom, Q, QD, QDD)
+        got = rigid_torque(nom, Q, QD, QDD)
         t_rn = []
         for _ in range(a.repeats):
             t0 = time.perf_counter()
-            got = rigid_body_torque(nom, Q, QD, QDD)
+            got = rigid_torque(nom, Q, QD, QDD)
             t_rn.append(time.perf_counter() - t0)
         id_err = float(np.abs(got - ref).max() / np.abs(ref).max())
     rows = [

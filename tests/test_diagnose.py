@@ -138,8 +138,6 @@ def test_not_exciting_names_the_motion():
     data, _ = hidden_effect_case(9, 0)
     q = data.q.copy(); qd = data.qd.copy(); qdd = data.qdd.copy()
     q[:, 2] = q[0, 2]; qd[:, 2] = 0; qdd[:, 2] = 0     # joint 3 held still
-    from urhrc.diagnose.hidden import _currents
-    from urhrc.diagnose.compare import rigid_torque
     rep = diagnose(case_model(), dataclasses.replace(data, q=q, qd=qd, qdd=qdd), max_effects=1)
     assert any("move joint 3" in w for w in rep.warnings), rep.warnings
 

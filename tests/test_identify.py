@@ -143,7 +143,7 @@ def test_gains_need_scale(truth):
 def test_rnea_batch_matches_pinocchio():
     # the batched Newton-Euler used throughout identification, with a payload and rotor inertias
     pin = pytest.importorskip("pinocchio")
-    from urhrc.identify._common import rigid_body_torque
+    from urhrc.model.evaluate import rigid_torque
     from urhrc.model.pinocchio_bridge import to_pinocchio
     r = urhrc.ur10().with_payload(M_L, syn.PAYLOAD_COM, np.diag([0.01, 0.02, 0.015]))
     r = r.replace(armature=np.array([0.4, 0.35, 0.2, 0.05, 0.05, 0.03]))
@@ -152,7 +152,7 @@ def test_rnea_batch_matches_pinocchio():
     model = to_pinocchio(r)
     data = model.createData()
     ref = np.stack([pin.rnea(model, data, *x) for x in zip(q, qd, qdd)])
-    got = rigid_body_torque(r, q, qd, qdd)
+    got = rigid_torque(r, q, qd, qdd)
     assert np.abs(got - ref).max() <= 1e-9 * max(np.abs(ref).max(), 1.0)
 
 

@@ -9,83 +9,14 @@ velocity and acceleration. All currents in [A], per joint.
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..model import dynamics as dyn
-from ..model import effects as fx
+from ..identify.filtering import differentiate, lowpass
 from ..model.effects import EffectInput
-
-# ------------------------------------------------------------------ jitted model evaluations
-
-
-@lru_cache(maxsize=None)
-def _jitted():
-    # the model's batched closed forms (urhrc.model.dynamics / regressors), jitted once per shape
-    from ..model.regressors import regressor_batch
-
-    def rigid(robot, q, qd, qdd):
-        return dyn.rnea_batch(robot, q, qd, qdd)
-
-    def link_reg(robot, q, qd, qdd):
-        n = robot.n
-        return regressor_batch(robot, q, qd, qdd).reshape(q.shape[0], n, n, 10)
-
-    def gravity_jac(robot, q):
-        # d g(q) / d gravity-vector (n, 3): gravity is linear in the gravity vector
-        return jax.vmap(lambda a: dyn.gravity_jacobian(robot, a))(q)
-    return dict(rigid=jax.jit(rigid), gjac=jax.jit(gravity_jac), link=jax.jit(link_reg))
-
-
-def _padded(fn, robot, *xs):
-    from ..model.batching import padded_map        # fixed chunk shapes: one compilation per function
-    # only the rigid-body effects reach the kernels: the torque and measurement ones would make a
-    # new pytree (a new trace and compilation) per effect set without changing the result
-    rigid = tuple(e for e in robot.effects if e.type.rigid is not None)
-    if len(rigid) != len(robot.effects):
-        robot = robot.replace(effects=rigid)
-    return padded_map(lambda *a: fn(robot, *(jnp.asarray(x) for x in a)), *(np.asarray(x) for x in xs))
-
-
-def rigid_torque(robot, q, qd, qdd):
-    """``M qdd + C qd + g`` along a trajectory (N, n) [N m] (Newton-Euler, natively batched)."""
-    return _padded(_jitted()["rigid"], robot, q, qd, qdd)
-
-
-def link_regressor(robot, q, qd, qdd):
-    """Regressor (N, n, n, 10) of the rigid-body torque in the link parameters (armature excluded)."""
-    return _padded(_jitted()["link"], robot, q, qd, qdd)
-
-
-def payload_regressor(robot, q, qd, qdd):
-    """Regressor (N, n, 10) of the rigid-body torque in the parameters of link n (a payload)."""
-    return link_regressor(robot, q, qd, qdd)[:, :, -1, :]
-
-
-def gravity_jacobian(robot, q):
-    """``d g / d gravity`` (N, n, 3) along a trajectory [N m / (m/s^2)]."""
-    return _padded(_jitted()["gjac"], robot, q)
-
+from ..model.evaluate import gravity_jacobian, model_currents, payload_regressor, rigid_torque
 
 # ------------------------------------------------------------------ signal helpers
-
-def lowpass(x, fs, cutoff, order=4):
-    """Zero-phase Butterworth low-pass along axis 0 (identify.filtering's if present)."""
-    try:
-        from ..identify.filtering import lowpass as lp
-        return lp(x, fs, cutoff, order)
-    except ImportError:  # pragma: no cover - fallback while identify is being written
-        from scipy import signal
-        b, a = signal.butter(order, cutoff / (0.5 * fs))
-        return signal.filtfilt(b, a, np.asarray(x, float), axis=0)
-
-
-def derivative(x, t):
-    return np.gradient(np.asarray(x, float), np.asarray(t, float), axis=0, edge_order=2)
-
 
 def noise_floor(r):
     """Noise level (n,) [A] from the high-frequency part of the error.
@@ -162,14 +93,14 @@ def trajectory(data, cutoff: float | None = None):
         return t, q, np.asarray(data.qd, float), np.asarray(data.qdd, float), fs
     c = cutoff or min(5.0, 0.2 * fs)
     qd = lowpass(np.asarray(data.qd, float), fs, c)
-    qdd = derivative(qd, t)
+    qdd = differentiate(qd, t)
     return t, q, qd, qdd, fs
 
 
 def context(robot, data, cutoff: float | None = None) -> Context:
     """Evaluate the model ``robot`` (with its effects) along ``data`` (a :class:`urhrc.io.Dataset`).
 
-    The model's current is :func:`urhrc.model.effects.recording_currents`: the rigid body (its
+    The model's current is :func:`urhrc.model.evaluate.model_currents`: the rigid body (its
     rigid-body effects folded in) and eq. (23), then the torque effects (stateful ones by a scan
     over the recording), the measurement effects and a delay last: the same effects, in the
     same order, as the residual and the plant apply.
@@ -179,16 +110,9 @@ def context(robot, data, cutoff: float | None = None) -> Context:
     tau = rigid_torque(robot, q, qd, qdd)
     # measured qdd is smooth already; estimated qdd (no data.qdd) gets a 5 Hz low-pass first
     tau_s = tau if data.qdd is not None or len(t) <= 30 else lowpass(tau, fs, min(5.0, 0.2 * fs))
-    tau_dd = derivative(derivative(tau_s, t), t)
-    i_fric = np.asarray(jax.vmap(lambda v: dyn.friction_current(robot, v))(jnp.asarray(qd)))
-    i_base = tau / K + i_fric
+    tau_dd = differentiate(differentiate(tau_s, t), t)
     t0 = t - t[0]
-    if robot.effects:
-        i_model = np.asarray(fx.recording_currents(robot, jnp.asarray(t0), jnp.asarray(q), jnp.asarray(qd),
-                                                   jnp.asarray(qdd), jnp.asarray(i_base), jnp.asarray(tau),
-                                                   jnp.asarray(tau_dd)))
-    else:
-        i_model = i_base
+    i_model = model_currents(robot, t0, q, qd, qdd, tau, tau_dd)
     return Context(t=t0, q=q, qd=qd, qdd=qdd, current=np.asarray(data.current, float), K=K,
                    tau=tau, tau_dd=tau_dd, i_model=i_model, robot=robot, effects=tuple(robot.effects), fs=fs)
 

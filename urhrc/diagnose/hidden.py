@@ -14,7 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..identify.filtering import differentiate as derivative
 from ..model import dynamics as dyn
+from ..model.evaluate import rigid_torque
 from ..model.effects import EffectInput, apply_measurement, apply_trajectory, effect_torque, make
 
 #: the kinds a hidden case draws from (eq. (23)'s sigmoid is in every model already)
@@ -130,7 +132,6 @@ def hidden_effect_case(key_or_seed=0, n_effects: int = 1, noise: float = 1.0, T:
     """
     from ..io import Dataset
     from ..sim.truth import paper_truth
-    from .compare import rigid_torque, derivative
     seed = key_or_seed
     if not isinstance(seed, (int, np.integer)):
         seed = int(np.asarray(jax.random.key_data(seed)).ravel()[-1]) if hasattr(jax.random, "key_data") else int(np.asarray(seed).ravel()[-1])

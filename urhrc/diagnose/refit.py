@@ -11,6 +11,7 @@ import itertools
 import numpy as np
 
 from ..model.effects import REGISTRY, Effect, make
+from ..model.evaluate import link_regressor
 from ..model.store import load_model, save_model  # noqa: F401  (the model folder, re-exported)
 from .candidates import Candidate, effect_current, fit_candidate, polish
 from .compare import context, noise_floor
@@ -169,7 +170,7 @@ def fit_rigid_friction(data, robot, ridge: float = 1e-2, alpha=30.0, armature: b
     """
     from ..model.dynamics import eq23, link_params, params_to_inertia
     from ..model.robot import Friction
-    from .compare import link_regressor, trajectory
+    from .compare import trajectory
     datas = list(data) if isinstance(data, (list, tuple)) else [data]
     K = np.asarray(robot.drive_gain, float)
     n = robot.n

@@ -1,4 +1,4 @@
-"""Shared helpers: float64 context, batched model evaluation, robot checks."""
+"""Shared helpers: float64 context, robot checks (batched model evaluation: :mod:`urhrc.model.evaluate`)."""
 from __future__ import annotations
 
 import functools
@@ -25,25 +25,6 @@ from ..model.batching import CHUNK, SMALL, padded_map  # noqa: E402,F401  (re-ex
 
 link_params = jax.jit(dyn.link_params, static_argnames="include_payload")
 payload_params = jax.jit(dyn.payload_params)
-
-
-@jax.jit
-def _rb_torque(robot, q, qd, qdd, params):
-    return dyn.rnea_batch(robot, q, qd, qdd, params)
-
-
-def rigid_body_torque(robot, q, qd, qdd, params=None, gravity=True):
-    """``M qdd + C qd (+ g)`` for a batch (N, n) [N m]; params (n, 10) or the robot's own.
-
-    Recursive Newton-Euler (:func:`urhrc.model.dynamics.rnea_batch`), float64.
-    """
-    with jax.enable_x64(True):
-        q, qd, qdd = (np.asarray(x, np.float64) for x in (q, qd, qdd))
-        if len(q) == 0:
-            return np.zeros((0, robot.n))
-        r = robot if gravity else robot.replace(gravity=np.zeros(3))
-        p = link_params(robot) if params is None else jnp.asarray(params, jnp.float64)
-        return padded_map(lambda a, b, c: _rb_torque(r, a, b, c, p), q, qd, qdd)
 
 
 def payload_only_params(robot, mass, com, inertia=None):

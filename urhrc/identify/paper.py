@@ -25,9 +25,9 @@ import numpy as np
 from scipy import signal
 
 from ..model import gravity_paper as gp
-from ..model.dynamics import eq23
+from ..model.evaluate import model_currents, rigid_torque
 from ..model.robot import Friction, Robot, validate
-from ._common import (check_robot_name, link_params, padded_map, payload_only_params, rigid_body_torque,
+from ._common import (check_robot_name, link_params, padded_map, payload_only_params,
                       rms, x64)
 from .errors import IdentificationError
 from .filtering import FilterSpec, prepare
@@ -363,7 +363,7 @@ def fit_k1(robot: Robot, unloaded, loaded, payload_mass: float, payload_com=(0.0
     qdd = 0.5 * (pu.qdd + pl.qdd)[keep]
     P = payload_only_params(robot, payload_mass, payload_com, payload_inertia)
     r0 = robot.replace(gravity=np.zeros(3))
-    u = rigid_body_torque(r0, q, qd, qdd, params=P)[:, 0]
+    u = rigid_torque(r0, q, qd, qdd, params=P)[:, 0]
     d = (pl.current - pu.current)[keep, 0]
     if np.sqrt(np.mean(u ** 2)) < 1e-3:
         raise IdentificationError("joint 1 barely moves (payload torque on joint 1 < 1e-3 N m RMS); fix: "
@@ -426,21 +426,15 @@ def assemble_robot(nominal: Robot, xi, K, friction: Friction | None = None, name
 @x64
 def predict_currents(robot: Robot, q, qd, qdd, gravity_fit: GravityFit | None = None,
                      friction: bool = True):
-    """Motor currents (N, 6) [A]: eq. (22) (``friction=False``) or eq. (24).
+    """Motor currents (N, 6) [A]: eq. (22) (``friction=False``) or eq. (24), without the robot's
+    effects (:func:`urhrc.model.evaluate.model_currents`).
 
     With ``gravity_fit`` the gravity part is the identified ``g^[e](q)`` of eq. (14) directly;
     otherwise the robot's own gravity divided by its K.
     """
     q, qd, qdd = (np.atleast_2d(np.asarray(x, float)) for x in (q, qd, qdd))
-    K = np.asarray(robot.drive_gain, float)
-    if gravity_fit is None:
-        i = rigid_body_torque(robot, q, qd, qdd) / K
-    else:
-        i = rigid_body_torque(robot, q, qd, qdd, gravity=False) / K + gravity_fit.current(robot, q)
-    if friction:
-        f = robot.friction
-        i = i + eq23(f.a, f.b, f.S, f.alpha, f.nu, qd, xp=np)
-    return i
+    g = None if gravity_fit is None else gravity_fit.current(robot, q)
+    return model_currents(robot, None, q, qd, qdd, friction=friction, gravity_current=g, effects=False)
 
 
 def friction_residuals(robot: Robot, experiments, spec: FilterSpec = FilterSpec(), trim: float = 1.0,
@@ -575,7 +569,7 @@ def fit_gravity_dynamic(nominal: Robot, prepared, stride: int = 2, coulomb_width
     q, qd, qdd, cur = (np.concatenate([getattr(p, f)[::stride] for p in prepared])
                        for f in ("q", "qd", "qdd", "current"))
     Y = _ext_regressor(nominal, q)
-    tin = rigid_body_torque(nominal.replace(gravity=np.zeros(3)), q, qd, qdd)
+    tin = rigid_torque(nominal, q, qd, qdd, gravity=False)
     labels = tuple(gp.extended_labels())
     coeffs, cov = np.zeros(30), np.zeros((30, 30))
     res_std, cond, off, off_se = np.zeros(6), np.full(6, np.nan), np.zeros(6), np.zeros(6)

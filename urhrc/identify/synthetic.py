@@ -13,8 +13,8 @@ import numpy as np
 
 from ..io import Dataset
 from ..model.dynamics import eq23
+from ..model.evaluate import rigid_torque
 from ..model.robot import Robot
-from ._common import rigid_body_torque
 
 __all__ = ["simulate", "static_poses_experiment", "joint1_experiment", "friction_experiment",
            "sinusoid_experiment", "PAYLOAD_COM"]
@@ -28,7 +28,7 @@ def _currents(robot, q, qd, qdd, t=None):
     robot's effects (``robot.effects``, stateful ones by a scan along ``t``)."""
     f = robot.friction
     fr = eq23(f.a, f.b, f.S, f.alpha, f.nu, qd, xp=np)
-    tau = rigid_body_torque(robot, q, qd, qdd)
+    tau = rigid_torque(robot, q, qd, qdd)
     i = tau / np.asarray(robot.drive_gain) + fr
     if not robot.effects:
         return i

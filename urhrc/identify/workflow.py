@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model import effects as fx
+from ..model.evaluate import model_currents
 from ..model.memory import dahl_step
 from ._common import rms, x64
 from .errors import IdentificationError
@@ -120,20 +121,21 @@ def choose_method(n_static, n_static_payload, n_moving, n_moving_payload, min_po
 def predict(robot, prep, memory: bool = True, segments=None):
     """Model currents (N, 6) [A] on a prepared recording (:class:`~urhrc.identify.filtering.Prepared`).
 
-    Rigid body and eq. (23) (:func:`~urhrc.identify.paper.predict_currents`), then the robot's
+    Rigid body and eq. (23) (:func:`urhrc.model.evaluate.model_currents` without the effects), then the robot's
     effects along the recording (:func:`urhrc.model.effects.recording_currents`: stateful kinds by
     ``lax.scan``, the first sample initialising them). ``memory=False`` drops the effects.
     ``segments``: start rows of the separate runs in ``prep`` (``meta['segments']`` of a
     concatenation): each run starts its effects' state afresh.
     """
-    from .paper import predict_currents
-    i = predict_currents(robot.replace(effects=()), prep.q, prep.qd, prep.qdd)
+    i = model_currents(robot.replace(effects=()), prep.t, prep.q, prep.qd, prep.qdd)
     if not memory or not robot.effects:
-        return np.asarray(i)
+        return i
     if segments is not None and len(segments) > 1:
         b = list(segments) + [len(prep.t)]
         return np.concatenate([predict(robot, prep.select(slice(b[k], b[k + 1])), memory)
                                for k in range(len(segments))])
+    # the effects see the motor torque K i of the rigid body and eq. (23) as their load, as the
+    # residual does (tau = K i, eq. (6)), and a state that starts at rest (_rest_start)
     out = fx.recording_currents(robot, jnp.asarray(prep.t), jnp.asarray(prep.q), jnp.asarray(_rest_start(prep.qd)),
                                 jnp.asarray(prep.qdd), jnp.asarray(i))
     return np.asarray(out)
