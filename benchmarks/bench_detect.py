@@ -71,7 +71,7 @@ def moving(robot, duration=50.0, rate=500.0, seed=0):
     """Model-made: every joint on a 0.2 rad sinusoid, four pushes (link 3, 30-60 N) as contact
     torques in the currents (``i = (M qdd + C qd + g + tau_f - tau_c) / K`` + noise)."""
     import jax.numpy as jnp
-    from urhrc.detect.synthetic import push_profile
+    from urhrc.sim.recordings import push_profile
     from urhrc.model.dynamics import motor_currents
     from urhrc.model.kinematics import point_jacobian
     N = int(round(duration * rate))

@@ -15,8 +15,8 @@ import pytest
 
 from urhrc import io
 from urhrc.detect import core, score
-from urhrc.detect.synthetic import plant_push
 from urhrc.model.kinematics import contact_torque
+from urhrc.sim.recordings import plant_push
 from urhrc.hrc.detection import check_detection_gains, detection_init, detection_params, detection_update
 from urhrc.io.events import read_events
 

@@ -2,7 +2,7 @@
 
 The truth is ``paper_truth()`` (rigid body with rotor inertia, eq. (23) friction, drive gains of
 the paper); recordings are its currents along random exciting trajectories with sensor noise
-(``urhrc.identify.synthetic.simulate``). The model is *identified* from two other recordings
+(``urhrc.sim.recordings.record``). The model is *identified* from two other recordings
 (``fit_rigid_friction``: link parameters, rotor inertia, eq. (23)), so it is close to the truth
 but not exact, as a user's model is.
 """
@@ -16,9 +16,8 @@ import urhrc
 from urhrc.diagnose import add_effect, before_after, diagnose
 from urhrc.diagnose.candidates import effect_current
 from urhrc.diagnose.compare import context
-from urhrc.diagnose.hidden import exciting_trajectory
 from urhrc.diagnose.refit import fit_rigid_friction
-from urhrc.identify.synthetic import simulate
+from urhrc.sim.recordings import exciting_trajectory, record
 from urhrc.model.effects import make
 from urhrc.sim.truth import paper_truth
 
@@ -27,7 +26,7 @@ TRUTH = paper_truth()
 
 def _rec(seed, T=20.0, fs=50.0, f0=0.1):
     t, q, qd, qdd = exciting_trajectory(np.random.default_rng(seed), T, fs, f0=f0)
-    return simulate(TRUTH, t, q, qd, qdd, seed=seed)
+    return record(TRUTH, t, q, qd, qdd, seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +117,7 @@ def test_static_recording_no_confident_findings(setup):
     for k, pose in enumerate(([0.3, -1.2, 1.4, -1.7, -1.5, 0.2], [-0.4, -1.7, 1.9, -1.2, -1.4, 0.6])):
         q = np.tile(np.asarray(pose), (len(t), 1))
         z = np.zeros_like(q)
-        d = simulate(TRUTH, t, q, z, z, payload=(1.5, (0.0, 0.0, 0.12)), seed=20 + k)     # a tool the model lacks
+        d = record(TRUTH, t, q, z, z, payload=(1.5, (0.0, 0.0, 0.12)), seed=20 + k)     # a tool the model lacks
         recs.append(d)
     for data in (recs, recs[0]):
         rep = diagnose(model, data, max_effects=1)

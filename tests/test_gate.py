@@ -13,7 +13,7 @@ import pytest
 from detect_harness import GAINS, LABELS, MODEL, PUSH, RATE, ROOT, _gains_file, at_rest, detect, real_model
 from urhrc import io
 from urhrc.detect import score
-from urhrc.detect.synthetic import plant_push
+from urhrc.sim.recordings import plant_push
 
 
 @pytest.fixture(scope="module")

@@ -1,50 +1,31 @@
 """Recordings with hidden effects: a planted ground truth for testing diagnosis.
 
-:func:`hidden_effect_case` draws a smooth exciting trajectory (sums of sines within the
-limits, analytic ``qd`` and ``qdd``), evaluates the true robot (rigid body + eq. (23) friction,
-``urhrc.sim.truth.paper_truth``) and adds one or two effects the model lacks, through the
-effect registry's own per-sample functions (:func:`~urhrc.model.effects.effect_torque`,
-:func:`~urhrc.model.effects.apply_measurement`, :func:`~urhrc.model.effects.apply_trajectory`),
-on random joints, with random shapes and random sizes (4 to 12 times the current noise on the
-joint it acts on), plus Gaussian current noise.
+:func:`hidden_effect_case` draws a smooth exciting trajectory
+(:func:`urhrc.sim.recordings.exciting_trajectory`: sums of sines within the limits, analytic
+``qd`` and ``qdd``) and one or two effects the model lacks, on random joints, with random shapes
+and random sizes (4 to 12 times the current noise on the joint it acts on), and records the true
+robot (``urhrc.sim.truth.paper_truth``'s, the hidden effects appended) along it with
+:func:`urhrc.sim.recordings.record` (the model's evaluation along a recording,
+:func:`urhrc.model.evaluate.model_currents`, plus the truth's Gaussian current noise).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..identify.filtering import differentiate as derivative
+from ..identify.filtering import differentiate
 from ..model import dynamics as dyn
-from ..model.evaluate import rigid_torque
-from ..model.effects import EffectInput, apply_measurement, apply_trajectory, effect_torque, make
+from ..model.effects import PAYLOAD_PARAMS, make
+from ..model.evaluate import model_currents, rigid_torque
+from ..sim.recordings import exciting_trajectory, record
+from ..sim.truth import Sensors, Truth, paper_truth
 
 #: the kinds a hidden case draws from (eq. (23)'s sigmoid is in every model already)
 HIDDEN_KINDS = ("viscous", "coulomb", "stribeck", "load_friction", "drift_friction", "armature",
                 "cogging", "spring", "current_offset", "gain_error", "deadzone", "payload", "tilt",
                 "joint_elasticity", "delay")
-
-_NOISE = np.array([0.05, 0.08, 0.06, 0.03, 0.03, 0.03])     # UR10 current noise [A]
-_HOME = np.array([0.0, -1.4, 1.5, -1.6, -1.5, 0.0])
-
-
-def exciting_trajectory(rng, T=30.0, fs=100.0, n=6, f0=0.1, harmonics=5, amp=0.7, home=_HOME):
-    """Sums of sines around ``home``: ``t (N,), q, qd, qdd (N, n)`` (analytic derivatives)."""
-    t = np.arange(int(round(T * fs))) / fs
-    q = np.tile(home + rng.uniform(-0.3, 0.3, n), (len(t), 1))
-    qd = np.zeros_like(q)
-    qdd = np.zeros_like(q)
-    for j in range(n):
-        a = rng.uniform(0.2, 1.0, harmonics) / np.arange(1, harmonics + 1)
-        a *= amp / a.sum()
-        ph = rng.uniform(0, 2 * np.pi, harmonics)
-        for k in range(harmonics):
-            w = 2 * np.pi * f0 * (k + 1)
-            q[:, j] += a[k] * np.sin(w * t + ph[k])
-            qd[:, j] += a[k] * w * np.cos(w * t + ph[k])
-            qdd[:, j] += -a[k] * w * w * np.sin(w * t + ph[k])
-    return t, q, qd, qdd
-
 
 def _draw(kind, rng, n, q, T):
     """An effect of ``kind`` with unit size and random shape, and the names of its size params."""
@@ -78,7 +59,6 @@ def _draw(kind, rng, n, q, T):
         com = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.02, 0.12)])
         Ic = np.diag(rng.uniform(0.002, 0.01, 3))
         pi = np.asarray(dyn.inertia_to_params(m, com, Ic)) / m
-        from ..model.effects import PAYLOAD_PARAMS
         return make(kind, -1, **dict(zip(PAYLOAD_PARAMS, pi.tolist()))), PAYLOAD_PARAMS
     if kind == "tilt":
         a = rng.uniform(0, 2 * np.pi)
@@ -93,23 +73,6 @@ def _draw(kind, rng, n, q, T):
 def _scaled(e, names, s):
     return make(e.kind, e.joint, **{k: float(np.asarray(v)) * (s if k in names else 1.0)
                                    for k, v in e.params.items()})
-
-
-@jax.jit
-def _per_sample(robot, effects, q, qd, qdd, t, tau, tau_dd):
-    K = jnp.asarray(robot.drive_gain)
-
-    def one(a, b, c, tt, ta, td):
-        x = EffectInput(q=a, qd=b, qdd=c, t=tt, tau=ta, drive_gain=K, robot=robot, tau_dd=td)
-        i = (ta + effect_torque(effects, x)) / K + dyn.friction_current(robot, b)
-        return apply_measurement(effects, x, i)
-    return jax.vmap(one)(q, qd, qdd, t, tau, tau_dd)
-
-
-def _currents(robot, effects, t, q, qd, qdd, tau, tau_dd):
-    """Registry path: (tau + effect torques)/K + friction, measurement effects, trajectory effects."""
-    i = np.asarray(_per_sample(robot, tuple(effects), *(jnp.asarray(v) for v in (q, qd, qdd, t, tau, tau_dd))))
-    return apply_trajectory(effects, t, i)
 
 
 def hidden_effect_case(key_or_seed=0, n_effects: int = 1, noise: float = 1.0, T: float = 30.0,
@@ -130,44 +93,42 @@ def hidden_effect_case(key_or_seed=0, n_effects: int = 1, noise: float = 1.0, T:
       included, ``meta["model"]`` says the model to diagnose it with: ``paper_truth().robot``)
       and the tuple of hidden :class:`~urhrc.model.effects.Effect`.
     """
-    from ..io import Dataset
-    from ..sim.truth import paper_truth
     seed = key_or_seed
     if not isinstance(seed, (int, np.integer)):
         seed = int(np.asarray(jax.random.key_data(seed)).ravel()[-1]) if hasattr(jax.random, "key_data") else int(np.asarray(seed).ravel()[-1])
     rng = np.random.default_rng(seed)
-    robot = paper_truth(noise=0.0).robot
+    robot = case_model()
     n = robot.n
     chosen = list(rng.choice(len(kinds), size=n_effects, replace=False)) if n_effects else []
     # a delay only shows in fast motion: such cases move twice as fast (up to 1 Hz)
     f0 = 0.2 if any(kinds[c] == "delay" for c in chosen) else 0.1
     t, q, qd, qdd = exciting_trajectory(rng, T, fs, n, f0=f0)
     tau = rigid_torque(robot, q, qd, qdd)
-    tau_dd = derivative(derivative(tau, t), t)
-    sigma = _NOISE * noise * rng.uniform(0.7, 1.4, n) if noise > 0 else np.full(n, 1e-3)
-    i0 = _currents(robot, (), t, q, qd, qdd, tau, tau_dd)
+    tau_dd = differentiate(differentiate(tau, t), t)
+    ur10_noise = np.asarray(Sensors.ur10().current_std)
+    sigma = ur10_noise * noise * rng.uniform(0.7, 1.4, n) if noise > 0 else np.full(n, 1e-3)
+    i0 = model_currents(robot, t, q, qd, qdd, tau, tau_dd)
     effects = []
     for c in chosen:
         e, names = _draw(kinds[c], rng, n, q, T)
         target = rng.uniform(*snr)
         s = 1.0
         for _ in range(1 if e.type.linear else 4):   # scale to the drawn size
-            de = _currents(robot, (_scaled(e, names, s),), t, q, qd, qdd, tau, tau_dd) - i0
+            rs = robot.with_effects(_scaled(e, names, s))
+            de = model_currents(rs, t, q, qd, qdd, None if e.type.rigid is not None else tau, tau_dd) - i0
             z = np.sqrt(np.mean(de ** 2, 0)) / sigma
             s *= target / max(z.max(), 1e-12)
             if e.kind == "delay":
                 s = float(np.clip(s, -9.5, 9.5))     # |d| <= 95 ms (the search range)
         effects.append(_scaled(e, names, s))
-    i = _currents(robot, tuple(effects), t, q, qd, qdd, tau, tau_dd)
-    cur = i + rng.normal(size=i.shape) * sigma
-    data = Dataset(t=t, q=q, qd=qd, current=cur, qdd=qdd, robot="ur10",
-                   meta={"source": "urhrc.diagnose.hidden", "seed": int(seed), "noise_std": sigma.tolist(),
-                         "model": "paper_truth(noise=0).robot",
-                         "hidden": [e.describe() for e in effects]})
+    sensors = dataclasses.replace(Sensors.ur10(0.0), current_std=sigma)
+    data = record(Truth(robot=robot.with_effects(*effects), sensors=sensors), t, q, qd, qdd, rng=rng, with_qdd=True,
+                  name="hidden", meta={"source": "urhrc.diagnose.hidden", "seed": int(seed),
+                                       "noise_std": sigma.tolist(), "model": "paper_truth(noise=0).robot",
+                                       "hidden": [e.describe() for e in effects]})
     return data, tuple(effects)
 
 
 def case_model():
     """The model the hidden cases are diagnosed with: the true robot without the hidden effects."""
-    from ..sim.truth import paper_truth
     return paper_truth(noise=0.0).robot

@@ -10,7 +10,7 @@ through a step of its own model with the same gains, and the surrogate terms ``m
 * ``false`` on every tick outside a push (after a 0.3 s warm-up): these recordings have no
   contact, so every flag is a false alarm, as ``urhrc detect`` counts it;
 * ``miss`` on pushes **planted** into the recordings at rest
-  (:func:`urhrc.detect.synthetic.plant_push`, the procedure by which ``data/gains/ur10e_rest.json``
+  (:func:`urhrc.sim.recordings.plant_push`, the procedure by which ``data/gains/ur10e_rest.json``
   was chosen, docs/detection_ur10e.md): ``pushes`` per recording, force 20-70 N at a random point
   (+-0.3 m) of link 2-6, rise 0.15-0.35 s, hold 0.3-0.8 s, fall 0.08-0.2 s, 5 % tremor; after
   the release a held friction torque of up to +-0.5 of the static band ``K S / 2`` per joint
@@ -30,6 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..sim.recordings import plant_push
+
 
 class RealData(NamedTuple):
     """The real rows of the replay: the step of their model and its :class:`~urhrc.tune.objective.ReplayData`."""
@@ -47,7 +49,6 @@ def _rest(ds) -> bool:
 
 def _pushes(arrays, robot, n, rng):
     """``arrays`` with ``n`` planted pushes (spaced over the recording) and their events."""
-    from ..detect.synthetic import plant_push
     t = np.asarray(arrays["t"])
     T = t[-1] - t[0]
     K = np.asarray(robot.drive_gain)
