@@ -22,7 +22,7 @@ import numpy as np
 
 import urhrc
 from urhrc.identify import fit_friction_lm, fit_friction_nm, identify_paper
-from urhrc.identify import synthetic as syn
+from urhrc.sim import recordings as syn
 from urhrc.sim.truth import paper_truth
 from _util import ratio as _x
 

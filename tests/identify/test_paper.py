@@ -8,7 +8,7 @@ import pytest
 import urhrc
 from urhrc.identify import (IdentificationError, fit_drive_gains, fit_friction_lm, fit_friction_nm,
                             fit_gravity, identify_paper, load_robot, save_robot, static_poses)
-from urhrc.identify import synthetic as syn
+from urhrc.sim import recordings as syn
 from urhrc.identify.filtering import lowpass
 from urhrc.model import gravity_paper as gp
 from urhrc.model.catalog import PAPER_DRIVE_GAINS
@@ -188,8 +188,8 @@ def test_full_identification(truth):
     traj = FourierTrajectory(np.array([0, -1.57, 0, -1.57, 0, 0]), A, np.zeros((6, 5)), 0.05)
     t = np.arange(int(40 * 125)) / 125.0
     q, qd, qdd = traj.sample(t)
-    e0 = syn.simulate(truth, t, q, qd, qdd, seed=1)
-    e1 = syn.simulate(truth, t, q, qd, qdd, (M_L, syn.PAYLOAD_COM), seed=2)
+    e0 = syn.record(truth, t, q, qd, qdd, seed=1)
+    e1 = syn.record(truth, t, q, qd, qdd, (M_L, syn.PAYLOAD_COM), seed=2)
     # payload COM given: before the per-joint friction pre-fit (the default start) the sigmoid's
     # steepness ran off to a step from the S = 0 start and the fit stalled at 1.6-3.1x the noise
     r = identify_full(urhrc.ur10(), [Experiment(e0), Experiment(e1, True)], payload_mass=M_L,
