@@ -17,7 +17,7 @@ from urhrc.model.dynamics import dynamics_terms, friction_torque
 from urhrc.model.kinematics import frame_poses
 # One plant: urhrc.sim.Plant, driven per control period by the runtime's sim backend helpers.
 from urhrc.runtime.simbackend import (PAPER_PD, PUSH_POINT, SEED_Q, TOOL_POINT, Contact, Fig14,  # noqa: F401
-                                      PlantDriver, contact_torque, ik_position, plant_robot, rotation_angle,
+                                      PlantDriver, ik_position, plant_robot, rotation_angle,
                                       simulate, smooth_window)
 
 

@@ -7,7 +7,7 @@ import pytest
 import urhrc
 from urhrc.model.dynamics import eq23, link_params
 from urhrc.model.effects import make
-from urhrc.model.evaluate import (friction_currents, gravity_jacobian, link_regressor, model_currents,
+from urhrc.model.evaluate import (friction_currents, gravity_jacobian_batch, link_regressor, model_currents,
                                   rigid_torque)
 from urhrc.model.pinocchio_bridge import to_pinocchio
 from urhrc.sim.truth import paper_truth
@@ -56,7 +56,7 @@ def test_regressor_and_gravity_jacobian(rec):      # compiles the link regressor
     Y = link_regressor(r, rec["q"], rec["qd"], rec["qdd"])
     tau_lin = np.einsum("sjkp,kp->sj", Y, np.asarray(link_params(r)))
     assert _rel(tau_lin + np.asarray(r.armature) * rec["qdd"], rec["tau"]) < 1e-10
-    G = gravity_jacobian(r, rec["q"])
+    G = gravity_jacobian_batch(r, rec["q"])
     assert _rel(G @ np.asarray(r.gravity, float), rec["g"]) < 1e-10
 
 

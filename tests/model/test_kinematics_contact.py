@@ -1,6 +1,6 @@
 """urhrc.model.kinematics.contact_torque (eq. (2), the one contact torque) against independent references:
 virtual work by central differences of the contact point's position, the rotation axes of the
-joints for a moment, and MuJoCo's ``mj_jac`` on the plant (``urhrc.runtime.simbackend``)."""
+joints for a moment; the runtime's ``PlantDriver.contact_torque`` against MuJoCo's ``mj_jac`` on the plant."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -62,7 +62,6 @@ def test_plant_driver_equals_mujoco_jacobian():
     """The runtime's simulated contacts: the model's J^T [F; M] equals MuJoCo's mj_jac at the plant's state."""
     import mujoco
     from urhrc.runtime.simbackend import Contact, PlantDriver
-    from urhrc.runtime.simbackend import contact_torque as driver_contact_torque
     h = PlantDriver(noise=0.0)
     h.reset(np.array([0.1, -1.4, 1.5, -1.6, -1.5, 0.2]))
     for _ in range(3):
@@ -73,4 +72,4 @@ def test_plant_driver_equals_mujoco_jacobian():
         body = h.plant.body_ids[5 if c.link == 0 else c.link - 1]
         mujoco.mj_jac(h.plant.mjmodel(h.dt / h.decimation), h._d, jp, jr, h.point_world(c.link, c.point), body)
         ref = jp.T @ c.force + (0 if c.moment is None else jr.T @ c.moment)
-        np.testing.assert_allclose(driver_contact_torque(h, c), ref, atol=1e-10)
+        np.testing.assert_allclose(h.contact_torque(c), ref, atol=1e-10)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .candidates import candidates, effect_current, fitted_effect, grid_bases, polish, to_params, Fit
+from .candidates import candidates, effect_current, fitted_effect, grid_bases, polish, candidate_params, Fit
 from .transfer import MIN_EXPLAINED, moving_joints, refit_gains, score, summary, units, worse
 
 AT_NOISE = 1.1           # the error must be above 1.1 x the noise floor somewhere
@@ -33,7 +33,7 @@ def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None, cache=
     gain, sse0, sse1, n_obs, n_eff, sc, F, sig = summary(held, p)
     moving = set(range(n)) if moving is None else moving
     ref = 0.0 if refit is None else (refit[1] if c.joint < 0 else float(refit[0][c.joint]))
-    return Fit(candidate=c, params=to_params(c, nl, th), n_params=p, gain_cv=gain, sse0=sse0, sse_cv=sse1,
+    return Fit(candidate=c, params=candidate_params(c, nl, th), n_params=p, gain_cv=gain, sse0=sse0, sse_cv=sse1,
                n_obs=n_obs, score=sc, F=F, significant=sig, held=held, rejected=worse(held, p, len(ctxs) > 1),
                beats_refit=bool(gain > max(ref, 0.0)),
                revealed=any(j in moving for j in J), n_eff=n_eff)

@@ -253,7 +253,7 @@ def grid_bases(c: Candidate, ctx):
     return res
 
 
-def to_params(c: Candidate, nl, theta):
+def candidate_params(c: Candidate, nl, theta):
     """Effect parameters (dict) from a grid point and the linear solution."""
     if c.kind in BASES:
         return BASES[c.kind]["params"](c, nl, theta)
@@ -392,7 +392,7 @@ def fit_candidate(c: Candidate, ctx, r, sigma, n_blocks=5, ridge=1e-9, alpha=1e-
     score = gain - p * np.log(n_obs)
     F = (gain / max(p, 1)) / max(float(sse_cv) / max(n_obs - p, 1), 1e-12)
     Fcrit = stats.f.ppf(1 - alpha, max(p, 1), max(n_obs - p, 1))
-    fit = Fit(candidate=c, params=to_params(c, nl, th), n_params=p, gain_cv=gain, sse0=sse0,
+    fit = Fit(candidate=c, params=candidate_params(c, nl, th), n_params=p, gain_cv=gain, sse0=sse0,
               sse_cv=float(sse_cv), n_obs=n_obs, score=float(score), F=float(F),
               significant=bool(score > 0 and F > Fcrit))
     return fit

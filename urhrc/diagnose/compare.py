@@ -14,7 +14,7 @@ import numpy as np
 
 from ..identify.filtering import differentiate, lowpass
 from ..model.effects import EffectInput
-from ..model.evaluate import gravity_jacobian, model_currents, payload_regressor, rigid_torque
+from ..model.evaluate import gravity_jacobian_batch, model_currents, payload_regressor, rigid_torque
 
 # ------------------------------------------------------------------ signal helpers
 
@@ -80,7 +80,7 @@ class Context:
 
     def gravity_jacobian(self):
         if "gjac" not in self._cache:
-            self._cache["gjac"] = gravity_jacobian(self.robot, self.q)
+            self._cache["gjac"] = gravity_jacobian_batch(self.robot, self.q)
         return self._cache["gjac"]
 
 

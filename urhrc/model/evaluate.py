@@ -25,7 +25,7 @@ from .batching import padded_map
 from .effects import recording_currents
 from .regressors import regressor_batch
 
-__all__ = ["rigid_torque", "link_regressor", "payload_regressor", "gravity_jacobian", "friction_currents",
+__all__ = ["rigid_torque", "link_regressor", "payload_regressor", "gravity_jacobian_batch", "friction_currents",
            "model_currents"]
 
 
@@ -90,7 +90,7 @@ def payload_regressor(robot, q, qd, qdd):
     return link_regressor(robot, q, qd, qdd)[:, :, -1, :]
 
 
-def gravity_jacobian(robot, q):
+def gravity_jacobian_batch(robot, q):
     """``d g / d gravity`` (N, n, 3) along a recording [N m / (m/s^2)] (``q`` (N, n))."""
     return _batched("gjac", _rigid_only(robot), q)
 

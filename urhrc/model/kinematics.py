@@ -8,6 +8,7 @@ Jacobians are geometric, expressed in the base frame, linear rows first:
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .robot import Robot
 
@@ -19,6 +20,12 @@ def _check_q(robot: Robot, q, name="q"):
         raise ValueError(f"{name} has shape {q.shape}; expected ({n},) for the {n}-joint robot "
                          f"'{robot.name}' (use jax.vmap for batches)")
     return q
+
+
+def dh_transform_np(a, alpha, d, theta):
+    """:func:`dh_transform` of four numbers, in numpy float64 (4, 4): for the host-side builders
+    (the pinocchio, MuJoCo and URDF models)."""
+    return dh_transform(float(a), float(alpha), float(d), float(theta), xp=np)
 
 
 def dh_rows(ct, st, ca, sa, a, d):

@@ -24,15 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import dh_transform
+from .kinematics import dh_transform_np
 from .robot import Robot, RobotDescriptionError
 
 LINK_RADIUS = (0.06, 0.06, 0.05, 0.045, 0.045, 0.04)   #: capsule radius per link [m]
 _LINK_RADIUS = LINK_RADIUS
-
-
-def _dh_np(a, alpha, d, theta):
-    return dh_transform(float(a), float(alpha), float(d), float(theta), xp=np)
 
 
 def _quat(R):
@@ -110,7 +106,7 @@ def build_spec(robot: Robot, timestep: float = 0.002, integrator: str = "implici
     placement = base
     qmin, qmax = np.asarray(robot.q_min, float), np.asarray(robot.q_max, float)
     for i in range(n):
-        X = _dh_np(*dh[i])
+        X = dh_transform_np(*dh[i])
         body = parent.add_body(name=f"link{i + 1}", pos=placement[:3, 3], quat=_quat(placement[:3, :3]))
         body.add_joint(name=f"joint{i + 1}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                        armature=float(arm[i]), range=[float(qmin[i]), float(qmax[i])], limited=mujoco.mjtLimited.mjLIMITED_FALSE)

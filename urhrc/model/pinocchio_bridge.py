@@ -7,12 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import dh_transform
+from .kinematics import dh_transform_np
 from .robot import Robot
-
-
-def _dh_np(a, alpha, d, theta):
-    return dh_transform(float(a), float(alpha), float(d), float(theta), xp=np)
 
 
 def to_pinocchio(robot: Robot, with_payload: bool = True):
@@ -44,7 +40,7 @@ def to_pinocchio(robot: Robot, with_payload: bool = True):
         jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint_{i + 1}")
         model.armature[model.joints[jid].idx_v] = float(np.asarray(robot.armature)[i])
         # Body frame = DH frame i-1 rotated by q_i about z; DH frame i = body * X_i.
-        X = pin.SE3(_dh_np(a, alpha, d, off))
+        X = pin.SE3(dh_transform_np(a, alpha, d, off))
         I_i = pin.Inertia(mass[i], com[i], inertia[i])
         if i == n - 1 and with_payload and float(np.asarray(robot.payload.mass)) > 0:
             F = pin.SE3(np.asarray(robot.flange, float))
@@ -57,7 +53,7 @@ def to_pinocchio(robot: Robot, with_payload: bool = True):
         parent = jid
         placement = X
     last = joint_ids[-1]
-    Xn = pin.SE3(_dh_np(*dh[-1][:3], dh[-1][3]))
+    Xn = pin.SE3(dh_transform_np(*dh[-1][:3], dh[-1][3]))
     F = Xn * pin.SE3(np.asarray(robot.flange, float))
     model.addFrame(pin.Frame("flange", last, 0, F, pin.FrameType.OP_FRAME))
     model.addFrame(pin.Frame("sensor", last, 0, F * pin.SE3(np.asarray(robot.sensor, float)),

@@ -21,7 +21,7 @@ jit/vmap/grad-able, and makes ``jax.vmap`` of them run natively batched:
   the per-sample trace: M, g, C^T qd, C, J by the same scalar-unrolled closed form, every
   scalar an array over the batch (structure of arrays: each operation is one wide elementwise
   op, :func:`barrier` between the stages), RNEA and its regressor vectorised over the links
-  (:func:`rnea`, :func:`regressor`);
+  (:func:`rnea`, :func:`rnea_regressor`);
 * a ``custom_jvp`` differentiates the vectorised form with ordinary autodiff (``custom_vmap``
   is not differentiable), so ``jax.grad``/``jax.jacfwd`` work w.r.t. states, link parameters
   and a traced robot;
@@ -764,7 +764,7 @@ def rnea(geo: Geometry, q, qd, qdd=None, gravity=True):
     return jnp.broadcast_to(tau, q.shape)
 
 
-def regressor(geo: Geometry, q, qd, qdd):
+def rnea_regressor(geo: Geometry, q, qd, qdd):
     """Joint-torque regressor (..., n, n, 10): ``tau_j = sum_ik Y[j, i, k] pi[i, k]`` (no armature).
 
     The link force is linear in the link's own parameters, so the forces of the unit
@@ -794,4 +794,4 @@ def k_coriolis_qd(geo, q, qd, form):
 
 
 def k_regressor(geo, q, qd, qdd, form):
-    return regressor(geo, q, qd, qdd)
+    return rnea_regressor(geo, q, qd, qdd)

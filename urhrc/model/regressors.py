@@ -34,7 +34,7 @@ def regressor(robot: Robot, q, qd, qdd):
 
     Column ``10 i + k`` multiplies parameter ``k`` of link ``i + 1`` (order
     ``[m, mc_x, mc_y, mc_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``, DH frame ``i + 1``).
-    Closed form from recursive Newton-Euler (:func:`urhrc.model.rbd.regressor`: the link forces
+    Closed form from recursive Newton-Euler (:func:`urhrc.model.rbd.rnea_regressor`: the link forces
     of unit parameters), natively batched under ``jax.vmap``; jit/vmap/grad-able.
 
     ``Y @ link_params(robot).ravel() == inverse_dynamics(robot, q, qd, qdd) - armature * qdd``.

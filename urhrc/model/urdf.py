@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import dh_transform
+from .kinematics import dh_transform_np
 from .robot import Friction, Payload, Robot, RobotDescriptionError, validate
 
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
@@ -113,10 +113,6 @@ def _dh_from_frames(frames):
     return np.array(rows)
 
 
-def _dh_np(a, alpha, d, theta):
-    return dh_transform(float(a), float(alpha), float(d), float(theta), xp=np)
-
-
 def _check_structure(model, path):
     import pinocchio as pin  # noqa: F401
 
@@ -202,7 +198,7 @@ def from_urdf(path, tip_frame: str | None = None, name: str | None = None) -> Ro
     # Self-check: the DH chain from frame 0 reproduces every extracted frame at q = 0.
     T = frames[0].copy()
     for i in range(n):
-        T = T @ _dh_np(*dh[i])
+        T = T @ dh_transform_np(*dh[i])
         if np.abs(T - frames[i + 1]).max() > 1e-9:
             raise RobotDescriptionError(f"URDF {path}: DH extraction failed at joint {i + 1}")
     mass, com, inertia = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 3))

@@ -24,8 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..model.kinematics import contact_torque as model_contact_torque
-from ..model.kinematics import dh_transform, flange_pose, linear_jacobian
+from ..model.kinematics import contact_torque, dh_transform, flange_pose, linear_jacobian
 from ..sim.plant import Plant
 from ..sim.truth import paper_truth
 
@@ -178,20 +177,19 @@ class PlantDriver:
         i = self.plant.flange_site if link == 0 else self.plant.site_ids[link - 1]
         return d.site_xpos[i] + d.site_xmat[i].reshape(3, 3) @ np.asarray(point, float)
 
-
-def contact_torque(h: PlantDriver, contact: Contact):
-    """``J_c^T [F_c; M_c]`` (6,) [N m] of a :class:`Contact` at the plant's current (true) state, in
-    float64: :func:`urhrc.model.kinematics.contact_torque` on the simulated arm (a contact on the
-    part, link 0, acts at its point in the flange frame, i.e. on link 6)."""
-    r = h.robot
-    link, point = int(contact.link), np.asarray(contact.point, float)
-    if link == 0:
-        fl = np.asarray(r.flange, float)
-        link, point = r.n, fl[:3, :3] @ point + fl[:3, 3]
-    with jax.enable_x64(True):
-        return np.asarray(model_contact_torque(r, np.asarray(h.q, np.float64), link, point,
-                                               np.asarray(contact.force, np.float64),
-                                               None if contact.moment is None else np.asarray(contact.moment, float)))
+    def contact_torque(self, contact: Contact):
+        """``J_c^T [F_c; M_c]`` (6,) [N m] of a :class:`Contact` at the plant's current (true) state, in
+        float64: :func:`urhrc.model.kinematics.contact_torque` on the simulated arm (a contact on the
+        part, link 0, acts at its point in the flange frame, i.e. on link 6)."""
+        r = self.robot
+        link, point = int(contact.link), np.asarray(contact.point, float)
+        if link == 0:
+            fl = np.asarray(r.flange, float)
+            link, point = r.n, fl[:3, :3] @ point + fl[:3, 3]
+        with jax.enable_x64(True):
+            return np.asarray(contact_torque(r, np.asarray(self.q, np.float64), link, point,
+                                             np.asarray(contact.force, np.float64),
+                                             None if contact.moment is None else np.asarray(contact.moment, float)))
 
 
 # -- scenarios of the paper's Fig. 14 ------------------------------------------------------------
@@ -419,7 +417,7 @@ def simulate(h: PlantDriver, update, state, T, contacts_fn=lambda t, h: [],
         cs = contacts_fn(h.t, h)
         f_true = sum((np.asarray(c.force, float) for c in cs if c.link == 0), np.zeros(3))
         meas = h.step(cmd, cs)
-        tau_c = sum((contact_torque(h, c) for c in cs if c.link > 0), np.zeros(6))
+        tau_c = sum((h.contact_torque(c) for c in cs if c.link > 0), np.zeros(6))
         p, R = h.flange()
         for k, v in (("t", h.t), ("q", h.q), ("p_true", p), ("R_true", R), ("cmd", cmd), ("tau_c", tau_c),
                      ("f_true", f_true)):
