@@ -11,7 +11,7 @@ Same run, same rows, same candidates:
   in both (detections, false-alarm time, false episodes: checked, printed).
 
 Rows: model-made recordings at rest of the committed model ``data/models/ur10e_full`` at 100 Hz
-(measurement noise 0.03-0.05 A), each with pushes planted by :func:`urhrc.detect.synthetic.plant_push`
+(measurement noise 0.03-0.05 A), each with pushes planted by :func:`urhrc.sim.recordings.plant_push`
 (the recorded-like rows of ``tests/tune/test_evaluate.py``). Candidates: ``data/gains/ur10e_rest.json``
 with every threshold scaled by P factors from 0.5 to 2.
 
@@ -49,7 +49,7 @@ Q0 = np.array([-0.2793, -1.9458, -1.6659, -1.5276, 0.9891, 0.3912])
 
 def rows(robot, R, T, seed=0):
     """R recorded-like rows of T ticks at rest with planted pushes (one per 8 s) and their events."""
-    from urhrc.detect.synthetic import plant_push
+    from urhrc.sim.recordings import plant_push
     from urhrc.model.dynamics import friction_torque, gravity
     rng = np.random.default_rng(seed)
     recs, evs = [], []

@@ -16,9 +16,10 @@ import pytest
 from urhrc import io
 from urhrc.detect import core
 from urhrc.hrc import scoring as score
-from urhrc.detect.synthetic import contact_torque, plant_push
 from urhrc.hrc.detection import detection_init, detection_params, detection_update
 from urhrc.hrc.gains import check_detection_gains
+from urhrc.model.kinematics import contact_torque
+from urhrc.sim.recordings import plant_push
 from urhrc.io.events import read_events
 
 from detect_harness import GAINS, LABELS, MODEL, PUSH, Q0, RATE, _gains_file, at_rest, detect, real_model

@@ -5,7 +5,7 @@ import pytest
 from detect_harness import Q0, RATE, _gains_file, at_rest, detect, real_model
 
 import urhrc.tune.evaluate as ev
-from urhrc.detect.synthetic import plant_push
+from urhrc.sim.recordings import plant_push
 from urhrc.hrc import scoring as score
 from urhrc.tune.regress import scale_thresholds
 

@@ -8,6 +8,7 @@ Jacobians are geometric, expressed in the base frame, linear rows first:
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .robot import Robot
 
@@ -19,6 +20,12 @@ def _check_q(robot: Robot, q, name="q"):
         raise ValueError(f"{name} has shape {q.shape}; expected ({n},) for the {n}-joint robot "
                          f"'{robot.name}' (use jax.vmap for batches)")
     return q
+
+
+def dh_transform_np(a, alpha, d, theta):
+    """:func:`dh_transform` of four numbers, in numpy float64 (4, 4): for the host-side builders
+    (the pinocchio, MuJoCo and URDF models)."""
+    return dh_transform(float(a), float(alpha), float(d), float(theta), xp=np)
 
 
 def dh_rows(ct, st, ca, sa, a, d):
@@ -153,6 +160,27 @@ def point_jacobian(robot: Robot, q, link, point):
     T = poses[link]
     p = T[:3, :3] @ jnp.asarray(point, q.dtype) + T[:3, 3]
     return _jacobian_at(poses, link, p, robot.n)
+
+
+def contact_torque(robot: Robot, q, link, point, force, moment=None):
+    """Joint torque of a contact, eq. (2): ``tau_c = J_c^T [F; M]`` (n,) [N m].
+
+    Args:
+      robot: the robot; q: (n,) joint positions [rad].
+      link: link 1..n the contact is on (int, may be traced).
+      point: (3,) contact point in DH frame ``link`` [m].
+      force: (3,) contact force, base axes [N]; moment: (3,) moment about the point, base axes
+        [N m], or None (a point contact).
+
+    The one contact torque of the library: the plant's ground truth, the runtime's simulated
+    contacts and the pushes planted into recordings use it.
+    """
+    q = _check_q(robot, q)
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(jnp.result_type(float))
+    J = point_jacobian(robot, q, link, point)
+    tau = J[:3].T @ jnp.asarray(force, q.dtype)
+    return tau if moment is None else tau + J[3:].T @ jnp.asarray(moment, q.dtype)
 
 
 def point_position(robot: Robot, q, link, point):
