@@ -69,6 +69,7 @@ from ..hrc.types import Measurement
 from ..model.catalog import ur10
 from ..model.dynamics import friction_torque
 from ..model import effects as fx
+from . import errors as errs
 from ..model.effects import EffectInput
 from ..model.kinematics import frame_poses, point_jacobian
 from ..model.mujoco_model import build_mjmodel
@@ -164,7 +165,11 @@ def effect_init(truth: Truth, q, qd, bias, t=0.0):
     ``()`` per stateless effect."""
     x = EffectInput(q=q, qd=qd, qdd=jnp.zeros_like(q), t=jnp.asarray(t, q.dtype), tau=bias,
                     drive_gain=jnp.asarray(truth.robot.drive_gain, q.dtype), robot=truth.robot.rigid())
-    return fx.init_state(truth.robot, x)
+    s = fx.init_state(truth.robot, x)
+    if truth.errors is None:
+        return s
+    band = 0.5 * jnp.asarray(truth.robot.drive_gain, q.dtype) * jnp.abs(jnp.asarray(truth.robot.friction.S, q.dtype))
+    return s, errs.init(truth.errors, q, qd, band)    # the model-error processes' state beside the effects'
 
 
 def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, h, state=None, state_dt=None):
@@ -190,8 +195,12 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
     tau_f = friction_torque(r, qd)
     x = effect_input(truth, q, qd, M, bias, qacc_prev, t)._replace(robot=r.rigid())
     sdt = jnp.asarray(h if state_dt is None else state_dt, dt)
-    if fx.has_state(r) and state is None:
-        raise ValueError("servo: truth.robot has stateful effects; pass state= (urhrc.sim.plant.effect_init)")
+    if (fx.has_state(r) or truth.errors is not None) and state is None:
+        raise ValueError("servo: truth.robot has stateful effects or truth.errors is set; pass state= "
+                         "(urhrc.sim.plant.effect_init)")
+    es = None
+    if truth.errors is not None:
+        state, es = state
     tau_eff, state = fx.torque(r, x, state if fx.has_state(r) else None, sdt)
     if not isinstance(q_ref_prev, ServoRef):
         q_ref_prev = ServoRef(q_ref=q_ref_prev, z=jnp.zeros_like(q))
@@ -205,7 +214,16 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
     fb = M @ (w * w * (e + z) + 2.0 * w * (v_ref - qd))
     tmax = jnp.asarray(r.tau_max, dt)
     tau_m = jnp.clip(ff + fb, -tmax, tmax)
-    return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ServoRef(q_ref=q + e, z=z), state
+    ref = ServoRef(q_ref=q + e, z=z)
+    if es is None:
+        return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ref, state
+    # the model-error processes: a torque on the joints no model knows; the load the servo holds
+    # (an external torque's estimate, for the release) from its feedback, quasi-statically
+    band = 0.5 * K * jnp.abs(jnp.asarray(r.friction.S, dt))
+    load = -fb + tau_eff - (es.x + es.level + es.swing)
+    tau_err, es = errs.step(truth.errors, es, qd, load, band, hh)
+    tau_eff = tau_eff - tau_err
+    return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ref, (state, es)
 
 
 def applied_wrenches(load: Load, kin: Kin):

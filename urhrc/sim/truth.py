@@ -17,6 +17,7 @@ import numpy as np
 from ..model.catalog import PAPER_DRIVE_GAINS, ur10
 from ..model.effects import Effect
 from ..model.robot import Friction, Payload, Robot, validate
+from .errors import ModelErrors
 
 
 @jax.tree_util.register_dataclass
@@ -78,6 +79,9 @@ class Truth:
       servo_ff_friction: () fraction 0..1 of the eq. (23) friction ``tau_f`` the servo feeds forward
         (1: the servo knows the true friction; 0: it knows none and its feedback holds it). The
         effects' torques (friction with memory, ...) are never fed forward.
+      errors: None (default: none) or :class:`~urhrc.sim.errors.ModelErrors`, the model-error
+        processes (held static friction, release, speed-dependent error and wander) the plant
+        applies as a joint torque no model knows (:func:`ur10e_real_truth` with ``matched=True``).
     """
 
     robot: Robot
@@ -88,6 +92,7 @@ class Truth:
     servo_windup: Any = dataclasses.field(default_factory=lambda: np.asarray(0.05))
     servo_ki: Any = dataclasses.field(default_factory=lambda: np.zeros(6))
     servo_ff_friction: Any = dataclasses.field(default_factory=lambda: np.asarray(1.0))
+    errors: Any = None
 
     def loaded_robot(self) -> Robot:
         """``robot`` with ``tool`` merged into its payload: the rigid body the plant simulates.
@@ -167,7 +172,8 @@ def paper_truth(robot: Robot | None = None, noise: float = 1.0, seed: int = 0) -
 
 
 # ------------------------------------------------------------------ a truth around the real UR10e
-def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, table: dict | None = None) -> Truth:
+def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, table: dict | None = None,
+                     matched: bool = False) -> Truth:
     """A plant like the real UR10e of ``../shared/data/ur10e-real``, drawn around what was identified there.
 
     The parameters come from :data:`urhrc.sim.ur10e_real_table.UR10E_REAL` (identified once on the
@@ -189,6 +195,14 @@ def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, tab
     ``z`` standard normal, relative sizes ``s`` in ``table['spread']``. ``spread = 0`` gives the
     table's values exactly (but the F/T bias still drawn). ``noise`` scales every sensor noise (0: none).
     The tool is the 0.45 kg part holder of :func:`paper_truth`.
+
+    ``matched=True`` adds the model-error processes fitted to the real robot's residual
+    (:class:`~urhrc.sim.errors.ModelErrors` from ``table['errors']``, stream ``seed``; their
+    statistics and the script that fits them: :data:`urhrc.sim.ur10e_real_table.UR10E_ERRORS`).
+    The matched truth has no memory friction: at 2 ms physics its Dahl elements make the plant's
+    wrist chatter at rest (up to 0.03 rad/s on joint 5 where the real arm reads < 2e-4 rad/s, so a
+    detector never sees the simulated arm at rest); the held level after a stop is the processes'
+    instead. Off by default: the truth is then the one earlier tunings used, draw for draw.
 
     Returns:
       :class:`Truth` whose ``robot`` (named ``ur10e``) carries the memory-friction effects.
@@ -215,8 +229,10 @@ def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, tab
     effects = []
     for j, p in sorted(tab["memory_friction"].items()):
         jj = int(j) - 1                               # the table numbers joints from 1
-        effects.append(make("memory_friction", jj, fh=float(mul(p["fh"], sp["fh"])),
-                            delta=float(mul(p["delta"], sp["delta"])), alpha=float(mul(p["alpha"], sp["alpha"]))))
+        e = make("memory_friction", jj, fh=float(mul(p["fh"], sp["fh"])),
+                 delta=float(mul(p["delta"], sp["delta"])), alpha=float(mul(p["alpha"], sp["alpha"])))
+        if not matched:                               # (drawn either way: the other draws stay the same)
+            effects.append(e)
     true = nominal.replace(mass=mass, com=com, drive_gain=K, friction=friction, armature=arm, name=nominal.name)
     true = validate(true).with_effects(*effects)
     ns = tab["noise"]
@@ -228,5 +244,11 @@ def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, tab
                       current_lsb=np.asarray(ns["current_lsb"] if s > 0 else 0.0),
                       ft_force_std=base.ft_force_std, ft_torque_std=base.ft_torque_std,
                       ft_bias=np.asarray(base.ft_bias) * (1 + 0.5 * rng.uniform(-1, 1, 6)))
-    return Truth(robot=true, sensors=sensors,
+    errors = None
+    if matched:
+        if "errors" not in tab:
+            raise ValueError("ur10e_real_truth(matched=True): the table has no 'errors'; fix: add the fitted "
+                             "processes (urhrc.sim.ur10e_real_table.UR10E_ERRORS['params'])")
+        errors = ModelErrors.from_table(tab["errors"], seed=seed)
+    return Truth(robot=true, sensors=sensors, errors=errors,
                  tool=Payload(mass=np.asarray(0.45), com=np.array([0.0, 0.0, 0.04]), inertia=np.zeros((3, 3))))

@@ -39,3 +39,47 @@ UR10E_REAL = {
     "spread": {"drive_gain": 0.03, "a": 0.15, "b": 0.15, "S": 0.15, "alpha": 0.2, "nu": 0.002,
                "mass": 0.05, "com": 0.01, "armature": 0.2, "fh": 0.25, "delta": 0.3},
 }
+
+#: the model-error processes of ``ur10e_real_truth(matched=True)`` (:class:`urhrc.sim.errors.ModelErrors`,
+#: ``params``) and the residual statistics they were fitted to (``real``: the real UR10e, ``base``: the same
+#: trajectories replayed in the matched truth without its processes), per regime of
+#: :func:`urhrc.sim.match.regimes` and joint 1-6: ``n`` samples, ``std`` about each run's mean [N m],
+#: ``inc`` RMS change over 0.2 s [N m]; ``levels``: RMS of the mean residual of each rest run >= 1 s.
+#: Residual: ``urhrc detect``'s r with ur10e_rest (G = 25), model data/models/ur10e_full; data: the last 14 s
+#: of p1-p7, the six jointwise runs and the 15-harmonic run (never push_pose_1). Written by
+#: ``PYTHONPATH=$PWD python examples/fit_ur10e_errors.py`` (2026-12-22, 193 s on 2 shared cores). The
+#: release's parameters are not fitted (no push in these recordings): they are the ranges ``urhrc tune
+#: --real`` plants (:func:`urhrc.sim.match.fit`).
+UR10E_ERRORS = {
+    "real": {
+        "rest": {"n": 8374, "std": [0.8047, 0.7125, 0.1792, 0.1872, 0.1472, 0.1338], "inc": [0.5077, 0.5353, 0.1269, 0.08782, 0.06457, 0.06812], "speed": [2.985e-07, 3.176e-06, 1.911e-07, 4.777e-08, 9.434e-07, 6.449e-07]},
+        "settle": {"n": 565, "std": [0.9821, 1.408, 0.6284, 0.1489, 0.1613, 0.1063], "inc": [1.224, 1.556, 0.6867, 0.1691, 0.1534, 0.1352], "speed": [5.965e-05, 0.000411, 0.0003658, 3.788e-05, 7.257e-06, 1.451e-05]},
+        "slow": {"n": 42, "std": [1.66, 9.079, 2.168, 0.3956, 0.5816, 0.4238], "inc": [2.587, 12.66, 2.946, 0.5743, 1.047, 0.711], "speed": [0.01697, 0.05293, 0.009814, 0.0434, 0.01246, 0.02345]},
+        "moving": {"n": 5457, "std": [2.554, 2.661, 1.428, 0.4737, 0.4221, 0.2025], "inc": [1.65, 2.023, 1.128, 0.4223, 0.271, 0.1145], "speed": [0.187, 0.1597, 0.1692, 0.1695, 0.104, 0.05024]},
+        "levels": {"n": 14, "std": [3.996, 3.632, 1.332, 0.6416, 1.111, 0.6124]},
+    },
+    "base": {
+        "rest": {"n": 8206, "std": [0.2005, 0.181, 0.08818, 0.05489, 0.03903, 0.03395], "inc": [0.2892, 0.2585, 0.1274, 0.07778, 0.05526, 0.04837], "speed": [0.0002071, 0.0001132, 6.861e-05, 0.000154, 0.0001527, 0.0001245]},
+        "settle": {"n": 568, "std": [0.5083, 0.1729, 0.1919, 0.05337, 0.03626, 0.03556], "inc": [0.6565, 0.2512, 0.2556, 0.07536, 0.04962, 0.04997], "speed": [0.0002779, 0.0003218, 0.0001657, 0.0002652, 0.0002563, 0.0001436]},
+        "slow": {"n": 44, "std": [0.9502, 0.4326, 0.3464, 0.0738, 0.03844, 0.1653], "inc": [1.752, 0.8254, 0.5962, 0.1068, 0.04936, 0.2959], "speed": [0.01566, 0.0477, 0.00863, 0.04008, 0.01151, 0.02167]},
+        "moving": {"n": 5511, "std": [1.356, 2.83, 1.771, 0.4363, 0.1243, 0.1063], "inc": [1.347, 0.7559, 0.5675, 0.1504, 0.09415, 0.06506], "speed": [0.1972, 0.1683, 0.1788, 0.1791, 0.1097, 0.0527]},
+        "levels": {"n": 14, "std": [0.7608, 6.191, 3.852, 1.191, 0.09419, 0.1548]},
+    },
+    "params": {
+        "rest_std": [0.7793, 0.6892, 0.156, 0.1789, 0.142, 0.1294],
+        "rest_tau": [0.9011, 0.6031, 0.6924, 1.715, 1.978, 1.44],
+        "settle_std": [0.8403, 1.397, 0.5983, 0.1789, 0.1572, 0.1294],
+        "settle_time": [1, 1, 1, 1, 1, 1],
+        "move_std0": [1.281, 0, 0, 0.1845, 0.4034, 0.1724],
+        "move_std1": [4.721, 0, 0, 0, 0, 0],
+        "move_tau": [0.8547, 0.5866, 0.5355, 0.3949, 0.8667, 1.149],
+        "hold_std": [3.923, 0, 0, 0, 1.107, 0.5925],
+        "hold_tau": [0.9011, 0.6031, 0.6924, 1.715, 1.978, 1.44],
+        "release_on": [2, 2, 2, 2, 2, 2],
+        "release_offset": [0.25, 0.25, 0.25, 0.25, 0.25, 0.25],
+        "release_tau": [0.85, 0.85, 0.85, 0.85, 0.85, 0.85],
+        "rebound_max": [0.3, 0.3, 0.3, 0.3, 0.3, 0.3],
+        "rebound_tau": [0.19, 0.19, 0.19, 0.19, 0.19, 0.19],
+    },
+}
+UR10E_REAL["errors"] = UR10E_ERRORS["params"]

@@ -1,0 +1,68 @@
+"""Sim vs real: false-alarm time of three gain sets, on the real UR10e and on its trajectories replayed in the plant.
+
+    PYTHONPATH=$PWD nice -n 10 python examples/sim_vs_real_ur10e.py [--last 14] [--truth-seed 0]
+
+Rows: the contact-free recordings of ``data/regress/recordings.json`` (p1-p7, the six jointwise runs,
+the 15-harmonic run; their last ``--last`` s; never ``collision/push_pose_1.csv``). Real: the
+recordings with 3 pushes planted into each validation pose exactly as ``urhrc tune --real`` does
+(:func:`urhrc.detect.synthetic.plant_push` with its after-release physics; the same random stream).
+Simulation: the plant ``ur10e_real_truth`` tracks each recorded trajectory (MuJoCo C, 2 ms physics,
+100 Hz) and the same pushes act on it as forces at the same point of the same link; columns for the
+truth as ``urhrc tune --plant ur10e-real`` uses it (``matched=False``) and with the fitted
+model-error processes (``matched=True``). Every row is scored by ``urhrc detect``'s step and metric
+(model ``data/models/ur10e_full``): flagged time outside the pushes / time outside the pushes, pooled.
+About 6 min on 2 shared cores.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+import _ur10e_rows as U  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--last", type=float, default=U.LAST)
+    p.add_argument("--truth-seed", type=int, default=0)
+    a = p.parse_args()
+    t0 = time.time()
+    names, rows, events = U.real_rows(pushes=3, last=a.last)
+    real = U.planted(rows, events)
+    sims = {"unmatched": U.sim_rows(rows, events, matched=False, truth_seed=a.truth_seed),
+            "matched": U.sim_rows(rows, events, matched=True, truth_seed=a.truth_seed)}
+    rest = [i for i, e in enumerate(events) if e]
+    moving = [i for i, e in enumerate(events) if not e]
+    sel = lambda xs, idx: [xs[i] for i in idx]  # noqa: E731
+    out = {}
+    for g in U.GAINS:
+        for src, rr in (("real", real), *sims.items()):
+            res = U.detect(rr, g)
+            out[g, src] = [U.false_alarm(sel(rr, idx), sel(res, idx), sel(events, idx))[0]
+                           for idx in (range(len(rr)), rest, moving)]
+    n_push = sum(len(e) for e in events)
+    print(f"{len(rows)} recordings (last {a.last:g} s each), {n_push} pushes planted; truth seed {a.truth_seed}; "
+          f"{time.time() - t0:.0f} s")
+    print()
+    print("| gains | real | sim (tune's ur10e-real) | sim, matched | matched / real | real: poses + pushes / moving "
+          "| matched: poses + pushes / moving |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for g in U.GAINS:
+        r, u, m = out[g, "real"], out[g, "unmatched"], out[g, "matched"]
+        ratio = m[0] / r[0] if r[0] > 0 else float("inf")
+        print(f"| {g} | {100 * r[0]:.2f} % | {100 * u[0]:.2f} % | {100 * m[0]:.2f} % | {ratio:.2f} | "
+              f"{100 * r[1]:.2f} / {100 * r[2]:.2f} % | {100 * m[1]:.2f} / {100 * m[2]:.2f} % |")
+    order = lambda src: sorted(U.GAINS, key=lambda g: out[g, src][0])  # noqa: E731
+    print()
+    print("order, lowest first: real " + " < ".join(order("real")) + "; matched " + " < ".join(order("matched"))
+          + "; unmatched " + " < ".join(order("unmatched")))
+    ok = order("real") == order("matched") and all(
+        1 / 1.5 <= out[g, "matched"][0] / max(out[g, "real"][0], 1e-12) <= 1.5 for g in U.GAINS)
+    print(f"bar (same order, each within 1.5x): {'holds' if ok else 'missed'}")
+
+
+if __name__ == "__main__":
+    main()
