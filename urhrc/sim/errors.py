@@ -132,8 +132,8 @@ def init(err: ModelErrors, q, qd, band) -> ErrorState:
     (a recording starts at rest where an unrecorded motion stopped), the other processes at 0;
     the clock ``age`` as if the arm had stopped long ago."""
     dt = q.dtype
-    bits = jax.lax.bitcast_convert_type(jnp.sum(jnp.asarray(q, jnp.float32) * jnp.arange(1.0, 7.0))
-                                        + jnp.sum(jnp.asarray(qd, jnp.float32)), jnp.uint32)
+    mix = jnp.sum(jnp.asarray(q) * jnp.arange(1, 7)) + jnp.sum(jnp.asarray(qd))
+    bits = jax.lax.bitcast_convert_type(mix.astype(jnp.float32), jnp.uint32)
     key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), jnp.asarray(err.seed, jnp.uint32)), bits)
     key, k0 = jax.random.split(key)
     z = jnp.zeros(6, dt)

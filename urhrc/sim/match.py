@@ -193,11 +193,11 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
     Returns:
       ``{regime: {"n", "std" (6,), "inc" (6,), "speed" (6,)}, "levels": {"std", "n"}}``:
       ``std`` the standard deviation of ``r`` about each run's mean (runs of one regime, at least
-      ``2 lag`` long), ``inc`` the RMS change of ``r`` over ``lag`` within those runs, ``speed`` the
-      mean ``|qd_j|``; ``levels``: the spread (RMS about 0) of the mean residual of every rest run
+      ``min_run`` long), ``inc`` the RMS change of ``r`` over ``lag`` within those runs, ``speed`` the
+      mean ``|qd_j|``, ``inv_len`` the sample-weighted mean of 1 / run length [1/s]; ``levels``: the spread (RMS about 0) of the mean residual of every rest run
       of at least 1 s (the held levels).
     """
-    acc = {k: {"dev": [], "inc": [], "sp": []} for k in REGIMES}
+    acc = {k: {"dev": [], "inc": [], "sp": [], "inv": []} for k in REGIMES}
     levels = []
     for row in rows:
         t = np.asarray(row["t"], float)
@@ -217,6 +217,7 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
                 if b - a > 2 * L:
                     acc[name]["inc"].append(seg[L:] - seg[:-L])
                 acc[name]["sp"].append(np.abs(qd[a:b]))
+                acc[name]["inv"].append(np.full(b - a, 1.0 / ((b - a) * h)))
         for a, b in _segments((reg <= 1) & ok):
             if (b - a) * h >= 1.0:
                 levels.append(np.mean(r[a:b], 0))
@@ -224,12 +225,14 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
     for name in REGIMES:
         d = acc[name]
         if not d["dev"]:
-            out[name] = {"n": 0, "std": [float("nan")] * 6, "inc": [float("nan")] * 6, "speed": [float("nan")] * 6}
+            out[name] = {"n": 0, "std": [float("nan")] * 6, "inc": [float("nan")] * 6, "speed": [float("nan")] * 6,
+                         "inv_len": float("nan")}
             continue
         dev, sp = np.concatenate(d["dev"]), np.concatenate(d["sp"])
         inc = np.concatenate(d["inc"]) if d["inc"] else np.full((1, 6), np.nan)
         out[name] = {"n": int(len(dev)), "std": np.sqrt(np.mean(dev ** 2, 0)).tolist(),
-                     "inc": np.sqrt(np.mean(inc ** 2, 0)).tolist(), "speed": np.mean(sp, 0).tolist()}
+                     "inc": np.sqrt(np.mean(inc ** 2, 0)).tolist(), "speed": np.mean(sp, 0).tolist(),
+                     "inv_len": float(np.mean(np.concatenate(d["inv"])))}
     lv = np.array(levels) if levels else np.full((1, 6), np.nan)
     out["levels"] = {"n": int(len(levels)), "std": np.sqrt(np.mean(lv ** 2, 0)).tolist()}
     return out
@@ -253,8 +256,10 @@ def fit(real: dict, base: dict, lag: float = LAG, release: dict | None = None) -
     ``real``: :func:`residual_stats` of the real recordings; ``base``: of the same trajectories
     replayed in the plant *without* the processes (its own model error and sensor noise). Each
     standard deviation the processes must add is the part of the real one the base lacks
-    (``sqrt(real^2 - base^2)``, per joint and regime); the correlation times come from the real
-    increments over ``lag`` (``inc^2 = 2 sigma^2 (1 - exp(-lag / tau))``, OU):
+    (``sqrt(real^2 - base^2)``, per joint and regime, for the spread and the increments alike); the
+    correlation times come from those increments over ``lag`` (``inc^2 = 2 sigma^2 (1 - exp(-lag /
+    tau))``, OU, at most a quarter of the mean run length), and the spread is corrected for the run
+    means removed (``1 - 2 tau / T``):
 
     * ``rest_std``, ``rest_tau``: regime ``rest``; ``settle_std``: ``settle`` (at least ``rest_std``);
       ``settle_time``: the ``settle`` window (1 s);
@@ -270,15 +275,25 @@ def fit(real: dict, base: dict, lag: float = LAG, release: dict | None = None) -
     """
     R = {k: {kk: np.asarray(v, float) for kk, v in real[k].items() if kk != "n"} for k in real}
     Bs = {k: {kk: np.asarray(v, float) for kk, v in base[k].items() if kk != "n"} for k in base}
-    rest = _excess(R["rest"]["std"], Bs["rest"]["std"])
-    settle = np.maximum(_excess(R["settle"]["std"], Bs["settle"]["std"]), rest)
-    s_slow = _excess(R["slow"]["std"], Bs["slow"]["std"])
-    s_mov = _excess(R["moving"]["std"], Bs["moving"]["std"])
+
+    def ou(k):
+        """(sigma, tau) of regime k's excess: the std about each run's mean lacks the variance of the
+        run mean, 2 sigma^2 tau / T for runs T >> tau (sample-weighted 1 / T: ``inv_len``)."""
+        dev = _excess(R[k]["std"], Bs[k]["std"])
+        inc = _excess(R[k]["inc"], Bs[k]["inc"])
+        sig, inv = dev, float(np.nan_to_num(R[k].get("inv_len", 0.0)))
+        cap = 0.25 / inv if inv > 0 else np.inf        # slower than a quarter run: not resolved
+        for _ in range(20):
+            tau = np.minimum(_tau(sig, inc, lag), cap)
+            sig = dev / np.sqrt(1.0 - 2.0 * tau * inv)
+        return sig, np.minimum(_tau(sig, inc, lag), cap)
+    rest, tau_rest = ou("rest")
+    settle = np.maximum(ou("settle")[0], rest)
+    s_slow = ou("slow")[0]
+    s_mov, tau_move = ou("moving")
     v_slow, v_mov = R["slow"]["speed"], R["moving"]["speed"]
     slope = np.maximum((s_mov - s_slow) / np.maximum(v_mov - v_slow, 1e-6), 0.0)
     s0 = np.maximum(np.minimum(s_slow - slope * v_slow, s_mov - slope * v_mov), 0.0)   # exceeds neither
-    tau_rest = _tau(R["rest"]["std"], R["rest"]["inc"], lag)
-    tau_move = _tau(R["moving"]["std"], R["moving"]["inc"], lag)
     hold = _excess(R["levels"]["std"], Bs["levels"]["std"])
     rel = {"release_on": [2.0] * 6, "release_offset": [0.25] * 6, "release_tau": [0.85] * 6,
            "rebound_max": [0.3] * 6, "rebound_tau": [0.19] * 6}
