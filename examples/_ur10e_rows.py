@@ -54,13 +54,15 @@ def real_rows(pushes: int = 3, seed: int = 0, last: float | None = LAST):
     return names, rows, events
 
 
-def sim_rows(rows, events, matched, truth_seed: int = 0, seed: int = 0):
+def sim_rows(rows, events, matched, truth_seed: int = 0, seed: int = 0, servo_w: float | None = None):
     """The same trajectories tracked by the plant ``ur10e_real_truth(truth_seed, matched=...)``
     (MuJoCo C, 2 ms physics, the recordings' 100 Hz control), the pushes applied as forces.
     ``matched="base"``: the matched truth without its processes (what the fit starts from)."""
     truth = ur10e_real_truth(truth_seed, matched=bool(matched))
     if matched == "base":
         truth = truth.replace(errors=None)
+    if servo_w is not None:                 # a softer joint servo (the arm yields more under a push)
+        truth = truth.replace(servo_gain=np.full(6, float(servo_w)))
     plant = Plant(ur10e(), truth=truth)
     return match.replay(plant, rows, events, dt=0.002, decimation=5, seed=seed)
 

@@ -28,12 +28,13 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--last", type=float, default=U.LAST)
     p.add_argument("--truth-seed", type=int, default=0)
+    p.add_argument("--servo-w", type=float, default=None, help="matched column: servo natural frequency [rad/s]")
     a = p.parse_args()
     t0 = time.time()
     names, rows, events = U.real_rows(pushes=3, last=a.last)
     real = U.planted(rows, events)
     sims = {"unmatched": U.sim_rows(rows, events, matched=False, truth_seed=a.truth_seed),
-            "matched": U.sim_rows(rows, events, matched=True, truth_seed=a.truth_seed)}
+            "matched": U.sim_rows(rows, events, matched=True, truth_seed=a.truth_seed, servo_w=a.servo_w)}
     rest = [i for i, e in enumerate(events) if e]
     moving = [i for i, e in enumerate(events) if not e]
     sel = lambda xs, idx: [xs[i] for i in idx]  # noqa: E731
@@ -45,6 +46,7 @@ def main():
                            for idx in (range(len(rr)), rest, moving)]
     n_push = sum(len(e) for e in events)
     print(f"{len(rows)} recordings (last {a.last:g} s each), {n_push} pushes planted; truth seed {a.truth_seed}; "
+          f"servo w {a.servo_w or 'default'}; "
           f"{time.time() - t0:.0f} s")
     print()
     print("| gains | real | sim (tune's ur10e-real) | sim, matched | matched / real | real: poses + pushes / moving "

@@ -51,8 +51,8 @@ def _planted_residual(params, qd, h, seed):
 @pytest.mark.slow
 def test_fit_recovers_planted_processes():
     """Known parameters -> residual (processes + a white base of 0.1 N m) -> residual_stats -> fit:
-    the wander at rest and the error at the moving speed (0.6 rad/s) within 15 %, the correlation
-    times within 30 %, the held level within 25 %. Not claimed: intercept and slope apart (the slow
+    the wander at rest and the error at the moving speed (0.6 rad/s) within 20 %, the correlation
+    times within 50 % (two lags of one 450-s stream), the held level within 25 %. Not claimed: intercept and slope apart (the slow
     runs also hold the held level relaxing into motion: intercept up to +50 %, slope down to -35 %)."""
     t, qd = _profile()
     rng = np.random.default_rng(0)
@@ -62,10 +62,10 @@ def test_fit_recovers_planted_processes():
     b = match.residual_stats([{"t": t, "qd": qd, "r": base}])
     assert real["levels"]["n"] >= 24
     p = match.fit(real, b)
-    for f, tol in (("rest_std", 0.15), ("rest_tau", 0.3), ("move_tau", 0.3), ("hold_std", 0.25)):
+    for f, tol in (("rest_std", 0.2), ("rest_tau", 0.5), ("move_tau", 0.5), ("hold_std", 0.25)):
         np.testing.assert_allclose(p[f], PLANTED[f], rtol=tol, err_msg=f)
     at = lambda d: np.asarray(d["move_std0"]) + 0.6 * np.asarray(d["move_std1"])  # noqa: E731
-    np.testing.assert_allclose(at(p), at(PLANTED), rtol=0.15)
+    np.testing.assert_allclose(at(p), at(PLANTED), rtol=0.2)
 
 
 def test_fit_of_the_base_alone_is_zero():

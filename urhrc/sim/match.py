@@ -26,9 +26,11 @@ from ..model.kinematics import frame_poses
 from .rollout import Controller, rollout
 from .scenarios import SUSTAINED, quiet
 
+#: the longest correlation time :func:`fit` gives [s] (slower wander is a random walk over the runs)
+TAU_MAX = 5.0
 #: regimes of :func:`regimes`
 REGIMES = ("rest", "settle", "slow", "moving")
-V_REST, V_SLOW, SETTLE, LAG = 0.005, 0.1, 1.0, 0.2
+V_REST, V_SLOW, SETTLE, LAG, LAG2 = 0.005, 0.1, 1.0, 0.2, 1.0
 
 
 def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
@@ -193,11 +195,12 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
     Returns:
       ``{regime: {"n", "std" (6,), "inc" (6,), "speed" (6,)}, "levels": {"std", "n"}}``:
       ``std`` the standard deviation of ``r`` about each run's mean (runs of one regime, at least
-      ``min_run`` long), ``inc`` the RMS change of ``r`` over ``lag`` within those runs, ``speed`` the
+      ``min_run`` long), ``inc`` / ``inc2`` the RMS change of ``r`` over ``lag`` / 1 s within those
+      runs (longer than twice the lag), ``speed`` the
       mean ``|qd_j|``, ``inv_len`` the sample-weighted mean of 1 / run length [1/s]; ``levels``: the spread (RMS about 0) of the mean residual of every rest run
       of at least 1 s (the held levels).
     """
-    acc = {k: {"dev": [], "inc": [], "sp": [], "inv": []} for k in REGIMES}
+    acc = {k: {"dev": [], "inc": [], "inc2": [], "sp": [], "inv": []} for k in REGIMES}
     levels = []
     for row in rows:
         t = np.asarray(row["t"], float)
@@ -208,6 +211,7 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
         ok = t > skip
         h = float(np.median(np.diff(t)))
         L = max(1, int(round(lag / h)))
+        L2 = max(1, int(round(LAG2 / h)))
         for i, name in enumerate(REGIMES):
             for a, b in _segments((reg == i) & ok):
                 if (b - a) * h < min_run:
@@ -216,6 +220,8 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
                 acc[name]["dev"].append(seg - seg.mean(0))
                 if b - a > 2 * L:
                     acc[name]["inc"].append(seg[L:] - seg[:-L])
+                if b - a > 2 * L2:
+                    acc[name]["inc2"].append(seg[L2:] - seg[:-L2])
                 acc[name]["sp"].append(np.abs(qd[a:b]))
                 acc[name]["inv"].append(np.full(b - a, 1.0 / ((b - a) * h)))
         for a, b in _segments((reg <= 1) & ok):
@@ -225,13 +231,16 @@ def residual_stats(rows: list[dict], skip: float = 0.3, lag: float = LAG, min_ru
     for name in REGIMES:
         d = acc[name]
         if not d["dev"]:
-            out[name] = {"n": 0, "std": [float("nan")] * 6, "inc": [float("nan")] * 6, "speed": [float("nan")] * 6,
+            out[name] = {"n": 0, "std": [float("nan")] * 6, "inc": [float("nan")] * 6, "inc2": [float("nan")] * 6,
+                         "speed": [float("nan")] * 6,
                          "inv_len": float("nan")}
             continue
         dev, sp = np.concatenate(d["dev"]), np.concatenate(d["sp"])
         inc = np.concatenate(d["inc"]) if d["inc"] else np.full((1, 6), np.nan)
+        inc2 = np.concatenate(d["inc2"]) if d["inc2"] else np.full((1, 6), np.nan)
         out[name] = {"n": int(len(dev)), "std": np.sqrt(np.mean(dev ** 2, 0)).tolist(),
-                     "inc": np.sqrt(np.mean(inc ** 2, 0)).tolist(), "speed": np.mean(sp, 0).tolist(),
+                     "inc": np.sqrt(np.mean(inc ** 2, 0)).tolist(), "inc2": np.sqrt(np.mean(inc2 ** 2, 0)).tolist(),
+                     "speed": np.mean(sp, 0).tolist(),
                      "inv_len": float(np.mean(np.concatenate(d["inv"])))}
     lv = np.array(levels) if levels else np.full((1, 6), np.nan)
     out["levels"] = {"n": int(len(levels)), "std": np.sqrt(np.mean(lv ** 2, 0)).tolist()}
@@ -258,8 +267,7 @@ def fit(real: dict, base: dict, lag: float = LAG, release: dict | None = None) -
     standard deviation the processes must add is the part of the real one the base lacks
     (``sqrt(real^2 - base^2)``, per joint and regime, for the spread and the increments alike); the
     correlation times come from those increments over ``lag`` (``inc^2 = 2 sigma^2 (1 - exp(-lag /
-    tau))``, OU, at most a quarter of the mean run length), and the spread is corrected for the run
-    means removed (``1 - 2 tau / T``):
+    tau))``, OU, at ``lag`` and 1 s: two equations for sigma and tau; tau at most ``TAU_MAX``):
 
     * ``rest_std``, ``rest_tau``: regime ``rest``; ``settle_std``: ``settle`` (at least ``rest_std``);
       ``settle_time``: the ``settle`` window (1 s);
@@ -277,16 +285,22 @@ def fit(real: dict, base: dict, lag: float = LAG, release: dict | None = None) -
     Bs = {k: {kk: np.asarray(v, float) for kk, v in base[k].items() if kk != "n"} for k in base}
 
     def ou(k):
-        """(sigma, tau) of regime k's excess: the std about each run's mean lacks the variance of the
-        run mean, 2 sigma^2 tau / T for runs T >> tau (sample-weighted 1 / T: ``inv_len``)."""
+        """(sigma, tau) of regime k's excess from its structure function at two lags,
+        ``D(L) = inc(L)^2 = 2 sigma^2 (1 - exp(-L / tau))`` at ``lag`` and 1 s (run means do not
+        enter it). Where the 1-s increments are missing (short runs), the spread about the run means
+        and the ``lag`` increments (:func:`_tau`) instead."""
         dev = _excess(R[k]["std"], Bs[k]["std"])
-        inc = _excess(R[k]["inc"], Bs[k]["inc"])
-        sig, inv = dev, float(np.nan_to_num(R[k].get("inv_len", 0.0)))
-        cap = 0.25 / inv if inv > 0 else np.inf        # slower than a quarter run: not resolved
-        for _ in range(20):
-            tau = np.minimum(_tau(sig, inc, lag), cap)
-            sig = dev / np.sqrt(1.0 - 2.0 * tau * inv)
-        return sig, np.minimum(_tau(sig, inc, lag), cap)
+        d1 = _excess(R[k]["inc"], Bs[k]["inc"]) ** 2
+        d2 = _excess(R[k].get("inc2", np.full(6, np.nan)), Bs[k].get("inc2", np.full(6, np.nan))) ** 2
+        taus = np.geomspace(0.01, TAU_MAX, 400)
+        ratio = (1 - np.exp(-LAG2 / taus)) / (1 - np.exp(-lag / taus))       # rises from 1 to LAG2 / lag
+        rho = np.where(d1 > 0, d2 / np.maximum(d1, 1e-300), np.nan)
+        tau = np.interp(np.clip(rho, 1.0, ratio[-1]), ratio, taus)
+        sig = np.sqrt(d1 / (2 * (1 - np.exp(-lag / tau))))
+        bad = ~np.isfinite(sig) | ~np.isfinite(rho)
+        tau = np.where(bad, _tau(dev, np.sqrt(d1), lag), tau)
+        sig = np.where(bad, dev, sig)
+        return np.nan_to_num(sig), tau
     rest, tau_rest = ou("rest")
     settle = np.maximum(ou("settle")[0], rest)
     s_slow = ou("slow")[0]
