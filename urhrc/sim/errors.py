@@ -7,7 +7,7 @@ level; in motion the model's error grows with speed. :class:`ModelErrors` descri
 processes per joint, and :func:`step` advances them once per physics step. The plant
 (:mod:`urhrc.sim.plant`) applies their sum as a joint torque ``tau_err`` that no model has
 (``qfrc_applied += tau_err``, like an external torque: the servo holds it, the motor current
-carries it, and the residual sees ``+tau_err``). Sensor noise stays in
+carries ``-tau_err``, and the residual sees ``+tau_err``). Sensor noise stays in
 :class:`~urhrc.sim.truth.Sensors`.
 
 Per joint ``j`` and physics step ``h`` (``v = max_j |qd_j|``, the arm is *moving* when

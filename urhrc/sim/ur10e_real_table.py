@@ -44,10 +44,10 @@ UR10E_REAL = {
 #: ``params``) and the residual statistics they were fitted to (``real``: the real UR10e, ``base``: the same
 #: trajectories replayed in the matched truth without its processes), per regime of
 #: :func:`urhrc.sim.match.regimes` and joint 1-6: ``n`` samples, ``std`` about each run's mean [N m],
-#: ``inc`` RMS change over 0.2 s [N m]; ``levels``: RMS of the mean residual of each rest run >= 1 s.
+#: ``inc`` / ``inc2`` RMS change over 0.2 / 1 s [N m], ``inv_len`` mean 1 / run length [1/s]; ``levels``: RMS of the mean residual of each rest run >= 1 s.
 #: Residual: ``urhrc detect``'s r with ur10e_rest (G = 25), model data/models/ur10e_full; data: the last 14 s
 #: of p1-p7, the six jointwise runs and the 15-harmonic run (never push_pose_1). Written by
-#: ``PYTHONPATH=$PWD python examples/fit_ur10e_errors.py`` (2026-12-22, 193 s on 2 shared cores). The
+#: ``PYTHONPATH=$PWD python examples/fit_ur10e_errors.py`` (2026-12-22, about 3 min on 2 shared cores at load 28). The
 #: release's parameters are not fitted (no push in these recordings): they are the ranges ``urhrc tune
 #: --real`` plants (:func:`urhrc.sim.match.fit`).
 UR10E_ERRORS = {
