@@ -10,6 +10,7 @@ import numpy as np
 
 from urhrc import io
 from urhrc.detect import core, gate, score
+from urhrc.detect.synthetic import plant_push
 from urhrc.io.gains import load as load_gains
 from urhrc.model.catalog import ur10e
 from urhrc.model.store import resolve_model
@@ -89,6 +90,12 @@ def false_alarm(rows, results, events):
 
 
 def planted(rows, events):
-    """The real rows with their pushes planted (:func:`urhrc.sim.match.plant_events`)."""
+    """The real rows with their pushes planted by :func:`urhrc.detect.synthetic.plant_push`, with
+    the after-release physics ``urhrc tune --real`` gives them."""
     robot = resolve_model(MODEL)
-    return [match.plant_events(r, robot, evs) if evs else r for r, evs in zip(rows, events)]
+    out = []
+    for a, evs in zip(rows, events):
+        for ev in evs:
+            a, _ = plant_push(a, robot, ev["t0"], ev["link"], ev["point"], ev["force"], **ev["kw"])
+        out.append(a)
+    return out

@@ -21,7 +21,6 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.signal import butter, filtfilt
 
-from ..detect.synthetic import plant_push
 from ..model.kinematics import frame_poses
 from .rollout import Controller, rollout
 from .scenarios import SUSTAINED, quiet
@@ -38,7 +37,7 @@ def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
     rest), drawn from ``rng`` in the same order, with everything :func:`replay` needs: ``t_start``,
     ``t_end``, ``link``, ``point`` (3,) (DH frame ``link``), ``force`` (3,) (base axes, [N]),
     ``rise``, ``hold``, ``fall`` and the planted after-effects' arguments (``kw``, for
-    :func:`urhrc.detect.synthetic.plant_push`)."""
+    :func:`urhrc.detect.synthetic.plant_push`, to plant them into the real rows)."""
     t = np.asarray(arrays["t"])
     T = t[-1] - t[0]
     K = np.asarray(robot.drive_gain)
@@ -58,14 +57,6 @@ def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
         out.append({"t0": float(t0), "t_start": float(t0), "t_end": float(t0 + kw["rise"] + kw["hold"] + kw["fall"]),
                     "link": link, "point": point, "force": force, "kw": kw})
     return out
-
-
-def plant_events(arrays: dict, robot, events: list[dict]) -> dict:
-    """``arrays`` with ``events`` (from :func:`push_events`) planted by
-    :func:`urhrc.detect.synthetic.plant_push` (the real rows of ``urhrc tune --real``)."""
-    for ev in events:
-        arrays, _ = plant_push(arrays, robot, ev["t0"], ev["link"], ev["point"], ev["force"], **ev["kw"])
-    return arrays
 
 
 def replay(plant, recordings: list[dict], pushes: list[list[dict]] | None = None, *, dt: float = 0.002,
