@@ -9,7 +9,9 @@ import warnings
 import numpy as np
 
 from urhrc import io
-from urhrc.detect import core, gate, score
+from urhrc.detect import core
+from urhrc.hrc import scoring as score
+from urhrc.tune import gate
 from urhrc.detect.synthetic import plant_push
 from urhrc.io.gains import load as load_gains
 from urhrc.model.catalog import ur10e
