@@ -3,7 +3,7 @@
 The paper's procedure (:mod:`.paper`): :func:`fit_gravity` (eqs. 12-14), :func:`fit_drive_gains`
 (eqs. 15-18), :func:`fit_k1`, :func:`friction_residuals` + :func:`fit_friction_nm` /
 :func:`fit_friction_lm` (eqs. 22-23), :func:`identify_paper` for all of it on datasets.
-Beyond it: :func:`identify_full` (all inertials, physically consistent, gains and friction
+The whole workflow (what ``urhrc identify`` runs): :func:`identify_model`. Beyond it: :func:`identify_full` (all inertials, physically consistent, gains and friction
 together, base parameters and standard errors), :func:`design_excitation` (optax-optimised
 Fourier trajectories), :func:`save_robot` / :func:`load_robot`. Reports and figures:
 :mod:`urhrc.report.identify`.
@@ -17,6 +17,7 @@ from .paper import (GainFit, GravityFit, K1Fit, PaperResult, assemble_robot, com
                     static_poses)
 from .full import Experiment, FullResult, base_parameters, identify_full, regressor_batch
 from .excitation import FourierTrajectory, design_excitation, trajectory_condition
+from .pipeline import IdentifyOptions, IdentifyResult, identify_model
 from ..model.store import load_model as load_robot, save_model as save_robot
 
 
@@ -25,4 +26,5 @@ __all__ = ["IdentificationError", "FilterSpec", "derivatives", "lowpass", "prepa
            "PaperResult", "assemble_robot", "combine_xi", "fit_drive_gains", "fit_gravity", "fit_k1",
            "friction_residuals", "identify_paper", "predict_currents", "static_poses", "Experiment",
            "FullResult", "base_parameters", "identify_full", "regressor_batch", "FourierTrajectory",
-           "design_excitation", "trajectory_condition", "load_robot", "save_robot"]
+           "design_excitation", "trajectory_condition", "load_robot", "save_robot", "IdentifyOptions",
+           "IdentifyResult", "identify_model"]

@@ -203,53 +203,53 @@ def regime_table(err: dict) -> list:
     return out
 
 
-def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, provenance):
+def write_identify_report(out_dir, nominal, result, provenance):
     """``report.md`` and ``summary.json`` of ``urhrc identify`` (both procedures).
 
     Args:
-      nominal: the nominal robot; rec: the run's record (``method``, ``why``, ``robot``,
-        ``eq23_robot``, ``convergence``, ``K_se``, ``memory``, ``paper``/``full``); items: the
-        classified inputs ``(file, dataset, kind, joints, payload)``; val_err: ``{name:
-        regime_errors(...)}``; warnings: list of strings; provenance: what the model folder stores.
+      nominal: the nominal robot; result: the :class:`urhrc.identify.pipeline.IdentifyResult`;
+        provenance: what the model folder stores.
     Returns:
       the summary dict.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    r, e23 = rec["robot"], rec["eq23_robot"]
+    rec = result
+    warnings, val_err = rec.warnings, rec.validation
+    r, e23 = rec.robot, rec.eq23_robot
     md = ["# Identification report (`urhrc identify`)", "", f"Robot `{r.name}`.", "",
-          f"**Procedure: {rec['method']}.** {rec['why']}", ""]
+          f"**Procedure: {rec.method}.** {rec.why}", ""]
     if warnings:
         md += ["## WARNINGS", ""] + [f"- **WARNING**: {w}" for w in warnings] + [""]
     md += ["## Inputs", "", "| file | classified as | moving joints | payload | used for |", "|---|---|---|---|---|"]
     fit = set(map(str, provenance["split"]["fit"]))
-    for f, ds, kind, js, ld in items:
+    for f, kind, js, ld in rec.inputs:
         use = "fit" if str(f) in fit else "not fitted (predicted below)" if kind == "static" else "not used"
         md.append(f"| `{Path(f).name}` | {kind} | {', '.join(str(j + 1) for j in js) or '-'} | "
                   f"{'yes' if ld else 'no'} | {use} |")
     for f in provenance["split"]["validate"]:
         md.append(f"| `{Path(f).name}` | (validation) | | | validation only |")
-    c = rec["convergence"] or {}
+    c = rec.convergence or {}
     md += ["", "## Convergence", "", f"- {c.get('reason', '-')}"]
-    if "iterations" in c and rec["method"] == "full":
+    if "iterations" in c and rec.method == "full":
         md += [f"- {c['iterations']} LM iterations of at most {c['max_iterations']} ({c['accepted_steps']} accepted), "
                f"cost {c['cost0']:.6g} -> {c['cost']:.6g}; converged: {'yes' if c['converged'] else '**NO**'}"]
     md += ["", "## Drive gains [N m/A]", "", "| joint | nominal | identified | std. error |", "|---|---:|---:|---:|"]
-    se = np.asarray(rec.get("K_se", np.full(6, np.nan)), float)
+    se = np.asarray(rec.K_se if rec.K_se is not None else np.full(6, np.nan), float)
     for j in range(6):
         md.append(f"| {j + 1} | {float(nominal.drive_gain[j]):.4f} | {float(r.drive_gain[j]):.4f} | "
                   f"{'-' if not np.isfinite(se[j]) else f'{se[j]:.2g}'} |")
     md += ["", "## Link masses [kg]", "", "| link | nominal | identified |", "|---|---:|---:|"]
     md += [f"| {j + 1} | {float(nominal.mass[j]):.3f} | {float(r.mass[j]):.3f} |" for j in range(6)]
-    if rec["method"] == "paper":
+    if rec.method == "paper":
         md += ["", "## Extended gravity coefficients (cf. Table 1)", "",
-               table1_markdown(table1(nominal, rec["paper"].gravity))]
+               table1_markdown(table1(nominal, rec.paper.gravity))]
     fr = e23.friction
     md += ["", "## Friction, eq. (23) (current units)", "", "| joint | a [A s/rad] | b [A] | S [A] | alpha [s/rad] | nu [rad/s] |",
            "|---|---:|---:|---:|---:|---:|"]
     md += [f"| {j + 1} | {fr.a[j]:.4g} | {fr.b[j]:.4g} | {fr.S[j]:.4g} | {fr.alpha[j]:.4g} | {fr.nu[j]:.4g} |"
            for j in range(6)]
-    mf = rec.get("memory")
+    mf = rec.memory
     if mf is not None:
         md += ["", "## Friction with memory (`memory_friction`, Dahl; second stage on the residual)", "",
                "Fitted per joint on the slow and rest samples (|qd| <= 0.05 rad/s) of the fit runs; kept "
@@ -258,7 +258,7 @@ def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, prove
                "|---|---|---:|---:|---:|---:|---:|"]
         md += [f"| {j + 1} | {'yes' if mf.accepted[j] else 'no'} | {mf.fh[j]:.4g} | {mf.delta[j]:.3g} | "
                f"{mf.alpha[j]:.3g} | {mf.rms_before[j]:.3f} | {mf.rms_after[j]:.3f} |" for j in range(6)]
-    rows = rec.get("effect_rows") or []
+    rows = list(rec.effect_rows)
     if rows:
         md += ["", "## The nominal model's effects", "",
                "Every effect the nominal model carries is kept. Per-joint kinds are fitted inside the LM together "
@@ -272,8 +272,8 @@ def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, prove
             before = ", ".join(f"{k}={v:.4g}" for k, v in r_["before"].items())
             md.append(f"| {r_['kind']} | {'all' if r_['joint'] < 0 else r_['joint'] + 1} | {r_['action']} | {before} | "
                       f"{after} | {r_['why'] if r_['action'] != 'refitted' else ''} |")
-        if rec.get("effects_rms") is not None:
-            b, a = rec["effects_rms"]
+        if rec.effects_rms is not None:
+            b, a = rec.effects_rms
             md += ["", "Residual RMS on the fit runs [A], effects as given -> identified: "
                    + ", ".join(f"J{j + 1} {b[j]:.3f} -> {a[j]:.3f}" for j in range(len(b)))]
     figs = sorted(f.name for f in out.glob("fig*.png"))
@@ -285,7 +285,7 @@ def write_identify_report(out_dir, nominal, rec, items, val_err, warnings, prove
                "zero-phase); regimes from each joint's own controller velocity.", ""]
         for name, err in val_err.items():
             md += [f"### `{name}`", ""] + regime_table(err) + [""]
-    summ = {"method": rec["method"], "why": rec["why"], "robot": r.name, "drive_gain": r.drive_gain,
+    summ = {"method": rec.method, "why": rec.why, "robot": r.name, "drive_gain": r.drive_gain,
             "drive_gain_se": se, "nominal_drive_gain": nominal.drive_gain, "mass": r.mass,
             "convergence": c, "friction": {k: getattr(fr, k) for k in ("a", "b", "S", "alpha", "nu")},
             "memory_friction": None if mf is None else {"fh": mf.fh, "delta": mf.delta, "alpha": mf.alpha,

@@ -4,17 +4,16 @@
 uses the two pieces here:
 
 * :func:`identify_plant`: simulated excitation runs of the plant, without and with a 2.805 kg
-  payload (the mass of the real UR10e's payload runs), written as recordings and identified by
-  ``urhrc identify`` (its own entry point, as a user would call it: the full identification and
-  the memory-friction stage); the step gets that model folder, never the truth. The model
-  folder is cached under ``out`` keyed by the truth and the identification settings.
+  payload (the mass of the real UR10e's payload runs), identified in memory by
+  :func:`urhrc.identify.pipeline.identify_model` (what ``urhrc identify`` runs: the full
+  identification and the memory-friction stage); the step gets that model, never the truth. The
+  model folder is cached under ``out`` keyed by the truth and the identification settings.
 * :func:`tare_function`: the F/T bias is found by taring: at the start of every row the step is
   initialised with one raw F/T reading of the plant at rest at ``q0`` (true bias + tool weight +
   sensor noise, as :func:`urhrc.sim.plant.measure` reports it) and removes the tool weight it
   believes; the plant's bias is never handed over.
 
-Only the identification touches files (recordings and the model folder, through ``urhrc.io`` and
-``urhrc identify``).
+Only the cache touches files (the model folder, through :func:`urhrc.model.store.save_model`).
 """
 from __future__ import annotations
 
@@ -25,6 +24,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ..hrc import ft as ftm
+from ..identify.pipeline import IdentifyOptions, identify_model
+from ..model.kinematics import flange_pose
+from ..model.store import resolve_model, save_model
+from ..sim.experiments import experiment
 
 #: default identification of the plant (what a user would record): excitation runs
 IDENT_DEFAULTS = {"duration": 30.0, "rate": 100.0, "payload": 2.805, "iters": 30, "stride": 3, "seed": 0,
@@ -43,11 +48,11 @@ def _truth_key(truth, settings: dict) -> str:
 
 
 def identify_plant(plant, out, *, dt: float = 0.002, progress=None, **settings):
-    """Identify ``plant`` from simulated recordings with ``urhrc identify``; returns the model folder path.
+    """Identify ``plant`` from simulated recordings (:func:`identify_model`); returns the model folder path.
 
     Args:
       plant: :class:`urhrc.sim.Plant` (its nominal robot names the robot, e.g. ``ur10e``).
-      out: folder for the recordings and the model (``out/<key>/model/robot.json``; reused when
+      out: folder for the model (``out/<key>/model/robot.json``; reused when
         it exists for the same truth and settings).
       dt: physics step of the experiments [s].
       progress: callable(str) for messages (default: none).
@@ -59,12 +64,7 @@ def identify_plant(plant, out, *, dt: float = 0.002, progress=None, **settings):
       str, the model folder (``urhrc.load_model`` / ``--robot`` of every command). Its link 6 holds
       the plant's tool (mounted in every experiment).
 
-    Raises:
-      RuntimeError: ``urhrc identify`` failed (its message on stderr).
     """
-    from .. import io
-    from urhrc.commands.identify import main_identify   # TODO(issue 26): a library workflow
-    from ..sim.experiments import experiment
     bad = sorted(set(settings) - set(IDENT_DEFAULTS))
     if bad:
         raise ValueError(f"identify_plant: unknown setting(s) {bad}; known: {sorted(IDENT_DEFAULTS)}")
@@ -75,25 +75,23 @@ def identify_plant(plant, out, *, dt: float = 0.002, progress=None, **settings):
     if (model / "robot.json").exists():
         say(f"plant identification: reusing {model}")
         return str(model)
-    rec = root / "recordings"
-    rec.mkdir(parents=True, exist_ok=True)
     free, loaded = [], []
     for k in range(int(s["runs"])):
         for payload, dest in ((0.0, free), (float(s["payload"]), loaded)):
             what = f"payload {payload:.3g} kg" if payload else "no payload"
             say(f"plant identification: simulating excitation run {k + 1} ({what})")
-            ds = experiment("excitation", plant, payload=payload, duration=float(s["duration"]), rate=float(s["rate"]),
-                            dt=dt, f0=float(s["f0"]), amp=float(s["amp"]),
-                            seed=int(s["seed"]) + 17 * k + (1 if payload else 0))
-            f = rec / f"excitation_{k + 1}{'_load' if payload else ''}.npz"
-            io.save(ds, str(f))
-            dest.append(str(f))
-    argv = free + ["--payload", *loaded, "--payload-mass", str(float(s["payload"])), "--robot", str(plant.robot.name),
-                   "--iters", str(int(s["iters"])), "--stride", str(int(s["stride"])), "--quiet", "--out", str(model)]
-    say("plant identification: urhrc identify " + " ".join(argv))
-    rc = main_identify(argv)
-    if rc not in (0, 1) or not (model / "robot.json").exists():
-        raise RuntimeError(f"identify_plant: urhrc identify exited {rc} on the simulated recordings in {rec}")
+            dest.append(experiment("excitation", plant, payload=payload, duration=float(s["duration"]),
+                                   rate=float(s["rate"]), dt=dt, f0=float(s["f0"]), amp=float(s["amp"]),
+                                   seed=int(s["seed"]) + 17 * k + (1 if payload else 0)))
+    say(f"plant identification: identify_model on {len(free)} + {len(loaded)} simulated excitation run(s)")
+    res = identify_model(free, nominal=resolve_model(str(plant.robot.name)), payload=loaded,
+                         payload_mass=float(s["payload"]),
+                         names=[f"excitation_{k + 1}" for k in range(len(free))],
+                         payload_names=[f"excitation_{k + 1}_load" for k in range(len(loaded))],
+                         options=IdentifyOptions(iters=int(s["iters"]), stride=int(s["stride"])))
+    save_model(res.robot, str(model), provenance={"command": "urhrc.tune.transfer.identify_plant",
+                                                  "settings": {**s, "dt": dt}, "method": res.method,
+                                                  "why": res.why, "warnings": list(res.warnings)})
     return str(model)
 
 
@@ -105,8 +103,6 @@ def tare_function(truth, robot, seed: int = 0):
     ``seed`` and ``q0``). The step tares on it (``step.init(..., wrench=tare(q0))``): its bias is
     this reading minus the tool weight it believes.
     """
-    from ..hrc import ft as ftm
-    from ..model.kinematics import flange_pose
     s = truth.sensors
     cal = ftm.ft_calibration(float(np.asarray(truth.tool.mass)), np.asarray(truth.tool.com))
     r = truth.robot
