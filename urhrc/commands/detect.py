@@ -101,26 +101,25 @@ def main_detect(argv=None) -> int:
 
 def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
     from urhrc import io
-    from urhrc.detect import core, score
-    results, all_eps, recs = [], [], []
-    for k, ((path, ds, rate), evs) in enumerate(zip(datasets, events)):
-        first = " (the first compiles the step's scan)" if k == 0 else ""
-        with rep.stage(f"detecting on {Path(path).name}: {ds.n_samples} rows at {rate:.4g} Hz{first}"):
-            res = core.run_detection(robot, gains, rate, core.dataset_arrays(ds), extra)
-        eps = score.episodes(ds.t, res["contact"], res["link"])
-        m = score.score_events(ds.t, res["contact"], res["link"], evs)
-        results.append(m)
+    from urhrc.detect import score
+    from urhrc.detect.workflow import detect_recordings
+    det = detect_recordings(robot, gains, [ds for _, ds, _ in datasets], events=events,
+                            names=[Path(p).name for p, _, _ in datasets], rates=[r for _, _, r in datasets],
+                            extra=extra, stage=rep.stage)
+    all_eps, recs = [], []
+    for (path, ds, rate), d in zip(datasets, det.recordings):
+        res, eps = d.result, d.episodes
         stem = Path(path).stem
         io.save(_result_dataset(ds, res, path), out_dir / f"{stem}.detect.csv")
         fig_path = None
         if not args.no_figure:
             from urhrc.report.detect import save_detection_figure
-            fig_path = save_detection_figure(out_dir / f"{stem}.detect.png", ds.t, res, evs,
+            fig_path = save_detection_figure(out_dir / f"{stem}.detect.png", ds.t, res, events[len(recs)],
                                              title=f"{Path(path).name}: robot {robot.name}, {rate:.4g} Hz")
         all_eps += [dict(e, file=str(path)) for e in eps]
-        recs.append({"file": str(path), "rate_hz": rate, "rows": int(ds.n_samples), "episodes": eps, "metrics": m,
+        recs.append({"file": str(path), "rate_hz": rate, "rows": int(ds.n_samples), "episodes": eps, "metrics": d.metrics,
                      "csv": str(out_dir / f"{stem}.detect.csv"), "figure": None if fig_path is None else str(fig_path)})
-    total = score.pooled(results) if len(results) > 1 else results[0]
+    total = det.metrics
     missed = score.check_bars(total, args.min_detection, args.max_false)
     if args.json:
         doc = {"episodes": all_eps if len(recs) > 1 else recs[0]["episodes"], "metrics": total}

@@ -1,11 +1,13 @@
 """``urhrc detect``: the exported step over whole recordings (one jitted scan), scored against labels.
 
-:mod:`~urhrc.detect.core` (the scan, pure), :mod:`~urhrc.detect.score` (episodes and metrics,
+:func:`~urhrc.detect.workflow.detect_recordings` (the whole job: Datasets in, a result out), :mod:`~urhrc.detect.core` (the scan, pure), :mod:`~urhrc.detect.score` (episodes and metrics,
 numpy), :mod:`~urhrc.commands.detect` (the command); the figure is :mod:`urhrc.report.detect`.
 """
 from .core import (DetectInputError, dataset_arrays, recording_rate, replay_function, resolve, run_detection,
                    split_gains)
 from .score import check_bars, episodes, pooled, score_events
+from .workflow import DetectResult, RecordingDetection, detect_recordings
 
 __all__ = ["DetectInputError", "dataset_arrays", "recording_rate", "replay_function", "resolve", "run_detection",
-           "split_gains", "check_bars", "episodes", "pooled", "score_events"]
+           "split_gains", "check_bars", "episodes", "pooled", "score_events", "DetectResult", "RecordingDetection",
+           "detect_recordings"]
