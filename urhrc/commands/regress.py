@@ -32,8 +32,7 @@ def main_regress(argv=None) -> int:
     a = p.parse_args(argv)
     from urhrc.detect import gate
     from urhrc.tune.gains import load_gains
-    from urhrc.tune.regress import (BaselineError, compare_table, format_table, load_baseline, make_baseline, resolve_gains,
-                          run_set)
+    from urhrc.tune.regress import BaselineError, format_table, load_baseline, make_baseline, regress, resolve_gains
     try:
         rec_doc = gate.load(a.recordings) if a.recordings else None
         user_gains = load_gains(a.gains) if a.gains else None
@@ -77,8 +76,8 @@ def main_regress(argv=None) -> int:
         s = base["scenario_set"]
         with rep.stage(f"rerunning the baseline set ({s.get('n')} scenarios x {float(s.get('duration', 0)):g} s "
                        f"at {float(s.get('rate', 0)):g} Hz; the first rollout compiles)"):
-            m = run_set(s, g, a.backend)
-    rows = compare_table(m, base["metrics"], base.get("tolerance", {}))
+            res = regress(base, gains=user_gains, override=a.override, backend=a.backend)
+    m, rows = res.metrics, res.rows
     rec_rows = gate.compare(rec_doc, rec_results) if rec_doc is not None else []
     if a.json:
         import json
@@ -113,11 +112,6 @@ def main_regress(argv=None) -> int:
         return 1
     print("no regression")
     return 0
-
-
-def _packaged():
-    from urhrc.tune.regress import default_baseline_path
-    return str(default_baseline_path())
 
 
 def _packaged():

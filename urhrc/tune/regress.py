@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 from importlib import resources
+from typing import NamedTuple
 
 import numpy as np
 
@@ -253,18 +254,45 @@ def resolve_gains(base: dict, gains: dict | None = None, override: str | None = 
     return apply_overrides(g, ",".join(rest))
 
 
-def regress(baseline_path=None, *, gains: dict | None = None, override: str | None = None,
-            backend: str | None = None) -> tuple:
+class RegressResult(NamedTuple):
+    """What :func:`regress` found.
+
+    Attributes:
+      metrics: this run's metrics (:func:`run_set`); baseline: the baseline's metrics.
+      regressions: one message per metric worse beyond tolerance (empty: pass).
+      rows: :func:`compare_table` rows (metric, baseline, now, tolerance, verdict, higher_is_better).
+    """
+    metrics: dict
+    baseline: dict
+    regressions: list
+    rows: list
+
+    @property
+    def worse(self) -> list:
+        return [r["metric"] for r in self.rows if r["verdict"] == "worse"]
+
+    @property
+    def better(self) -> list:
+        return [r["metric"] for r in self.rows if r["verdict"] == "better"]
+
+
+def regress(baseline=None, *, gains: dict | None = None, override: str | None = None,
+            backend: str | None = None) -> RegressResult:
     """Rerun the baseline's set with its gains (or ``gains``, with ``override`` like ``"G=1.8"``).
 
+    Args:
+      baseline: a baseline dict (:func:`load_baseline`), or its file path (default: the packaged one).
+      gains, override: the gains to check (default the baseline's) and overrides of them.
+      backend: ``"mjx"`` or ``"mujoco"`` (default: the set's).
+
     Returns:
-      ``(metrics, baseline metrics, list of regression messages)``; the table rows are
-      :func:`compare_table` of the first two.
+      :class:`RegressResult` (unpacks as ``metrics, baseline metrics, regressions, rows``).
     """
-    base = load_baseline(baseline_path)
+    base = baseline if isinstance(baseline, dict) else load_baseline(baseline)
     g = resolve_gains(base, gains, override)
     m = run_set(base.get("scenario_set", {}), g, backend)
-    return m, base.get("metrics", {}), compare(m, base.get("metrics", {}), base.get("tolerance", {}))
+    ref, tol = base.get("metrics", {}), base.get("tolerance", {})
+    return RegressResult(m, ref, compare(m, ref, tol), compare_table(m, ref, tol))
 
 
 def make_baseline(path, spec: dict | None = None, gains="paper", tol: dict | None = None,
