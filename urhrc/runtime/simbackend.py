@@ -1,7 +1,7 @@
 """The ``sim`` backend: the library's plant, :class:`urhrc.sim.Plant`, under a scripted operator.
 
 There is one plant. :class:`PlantDriver` steps a :class:`~urhrc.sim.Plant` (MuJoCo C,
-:meth:`~urhrc.sim.Plant.c_reset` / :meth:`~urhrc.sim.Plant.c_step`) once per control period and
+:class:`~urhrc.sim.rollout.CSim`'s ``reset`` / ``step``) once per control period and
 turns a scenario's :class:`Contact` list into the plant's loads (``ext_force`` on a link,
 ``ee_wrench`` at :data:`TOOL_POINT` on the held part). Everything physical comes from the plant:
 the rigid body of ``truth.loaded_robot()``, the UR-like servo, friction of eq. (23) and the true
@@ -26,6 +26,7 @@ import numpy as np
 
 from ..model.kinematics import dh_transform, flange_pose, linear_jacobian
 from ..sim.plant import Plant
+from ..sim.rollout import CSim
 from ..sim.truth import paper_truth
 
 #: the paper's desired end-effector position (Section 5) [m]
@@ -119,20 +120,21 @@ class PlantDriver:
         self.tool_com = np.asarray(truth.tool.com, float)
         self.labels = None
         self.meas = None
+        self._c = None
 
     # -- state
     def reset(self, q0, seed: int | None = None):
         """Rest at ``q0`` (6,) [rad], time 0; returns the first Measurement."""
         self._q_reset = np.array(q0, float)
         self._seed = self.seed if seed is None else int(seed)
-        out = self.plant.c_reset(self._q_reset, dt=self.dt / self.decimation, decimation=self.decimation,
-                                 seed=self._seed)
+        self._c = CSim(self.plant, self.dt / self.decimation, self.decimation, self._seed)
+        out = self._c.reset(self._q_reset)
         self.meas, self.labels = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], out)   # (batch of one)
         return self.meas
 
     def step(self, qd_cmd, contacts=()):
         """Apply ``qd_cmd`` (6,) [rad/s] for one period under ``contacts``; returns the next Measurement."""
-        self.meas, self.labels = self.plant.c_step(np.asarray(qd_cmd, float), **plant_loads(contacts))
+        self.meas, self.labels = self._c.step(np.asarray(qd_cmd, float), **plant_loads(contacts))
         return self.meas
 
     def tare_samples(self, k: int = 50):
@@ -141,11 +143,12 @@ class PlantDriver:
         Call right after :meth:`reset`. The plant holds the reset pose for ``k`` periods (on a
         noise stream of its own, :meth:`tare_seed`), then is reset again to the same rest state
         at time 0: the session starts after the tare, as on the robot."""
-        if self.plant._c is None or self.plant._c.k != 0:
+        if self._c is None or self._c.k != 0:
             raise RuntimeError("tare_samples: call it right after reset(q0), with the plant at rest")
         h = self.dt / self.decimation
-        self.plant.c_reset(self._q_reset, dt=h, decimation=self.decimation, seed=self.tare_seed(self._seed))
-        w = np.stack([np.asarray(self.plant.c_step(np.zeros(6))[0].wrench) for _ in range(int(k))])
+        tare = CSim(self.plant, h, self.decimation, self.tare_seed(self._seed))
+        tare.reset(self._q_reset)
+        w = np.stack([np.asarray(tare.step(np.zeros(6))[0].wrench) for _ in range(int(k))])
         self.reset(self._q_reset, self._seed)
         return w
 

@@ -9,9 +9,9 @@
 from .truth import PAPER_FRICTION, Sensors, Truth, paper_truth
 from .plant import Labels, Plant, TrueState
 from .scenarios import Load, Scenario, load_at, quiet, reference, scenarios
-from .rollout import Controller, Traces, rollout, tracking_controller
+from .rollout import Controller, CSim, Traces, rollout, tracking_controller
 from .experiments import EXPERIMENTS, experiment
 
 __all__ = ["Plant", "paper_truth", "Truth", "Sensors", "PAPER_FRICTION", "scenarios", "Scenario", "Load",
-           "load_at", "reference", "quiet", "rollout", "Controller", "Traces", "tracking_controller",
+           "load_at", "reference", "quiet", "rollout", "CSim", "Controller", "Traces", "tracking_controller",
            "Labels", "TrueState", "experiment", "EXPERIMENTS"]

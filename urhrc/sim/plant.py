@@ -323,7 +323,6 @@ class Plant:
         self._mj = {}
         self._mjx = {}
         self._jit = {}
-        self._c = None
         m = self.mjmodel()
         import mujoco
         name = lambda t, s: mujoco.mj_name2id(m, t, s)  # noqa: E731
@@ -361,36 +360,3 @@ class Plant:
         if key not in self._mjx:
             self._mjx[key] = mjx.put_model(self.mjmodel(dt))
         return self._mjx[key]
-
-    # ---------------------------------------------------------- single robot, MuJoCo C
-    def c_reset(self, q0, qd0=None, *, dt: float | None = None, decimation: int = 1, seed: int = 0):
-        """Start a single-robot MuJoCo C simulation at ``(q0, qd0)``; returns the first Measurement.
-
-        Args:
-          q0, qd0: (6,) initial state (qd0 default 0; the servo starts commanded to qd0 with
-            its position reference at q0).
-          dt: physics step [s] (default ``plant.timestep``).
-          decimation: physics steps per :meth:`c_step` (control period = decimation * dt).
-          seed: sensor-noise seed.
-        """
-        from .rollout import _CSim
-        self._c = _CSim(self, dt, decimation, seed)
-        return self._c.reset(q0, qd0)
-
-    def c_step(self, qd_cmd, ext_force=None, ee_wrench=None, ee_point=None):
-        """Advance one control period with velocity command ``qd_cmd`` (6,).
-
-        Args:
-          qd_cmd: (6,) joint velocity command [rad/s].
-          ext_force: None or ``(link, point, force)``: a force (3,) [N, world axes] at
-            ``point`` (3,) [m, DH frame ``link``] on link 1..6; or a
-            :class:`~urhrc.sim.scenarios.Load`. Held for the period.
-          ee_wrench: None or (6,) force/moment (world) on the held part at the flange origin.
-          ee_point: None or (3,) where ``ee_wrench`` acts instead, flange frame [m].
-
-        Returns:
-          ``(Measurement, Labels)`` at the end of the period.
-        """
-        if self._c is None:
-            raise RuntimeError("Plant.c_step: call plant.c_reset(q0) first")
-        return self._c.step(qd_cmd, ext_force, ee_wrench, ee_point)

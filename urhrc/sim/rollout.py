@@ -137,7 +137,7 @@ def rollout(plant: Plant, scen: Scenario, controller=None, dt: float | None = No
         fn = _mjx_runner(plant, controller, T, dec, dt)
         meas, cmd, info, lab, st = fn(scen)
     else:
-        sim = _CSim(plant, dt, dec, seed=None, scen=scen)
+        sim = CSim(plant, dt, dec, seed=None, scen=scen)
         meas, cmd, info, lab, st = sim.run(controller, T)
     t = np.arange(T) * dec * dt
     return Traces(t=t, meas=meas, qd_cmd=cmd, info=info, labels=lab, state=st)
@@ -224,8 +224,16 @@ def _given_load(L, t):
     return L
 
 
-class _CSim:
+class CSim:
     """B MuJoCo C robots stepped together; the servo, sensors and controller are jitted (vmapped).
+
+    One robot (``CSim(plant, dt, decimation, seed)``, what ``urhrc run``'s simulated robot uses):
+    ``m = sim.reset(q0, qd0)`` starts it at rest at ``q0`` (6,) [rad] and returns the first
+    Measurement (a batch of one); ``m, labels = sim.step(qd_cmd, ext_force, ee_wrench, ee_point)``
+    advances one control period (``decimation`` physics steps of ``dt`` [s]) under a velocity
+    command (6,) [rad/s]: ``ext_force`` None or ``(link, point, force)`` (a force (3,) [N, world]
+    at ``point`` (3,) [m, DH frame ``link``]) or a :class:`~urhrc.sim.scenarios.Load`;
+    ``ee_wrench`` (6,) on the held part at the flange (or at ``ee_point``, flange frame [m]).
 
     The effects' state (``self.fx``, batched, with ``self.t_fx`` (B,): the instant it belongs to) is
     advanced once per physics step, beside each ``MjData``.
