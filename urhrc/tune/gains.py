@@ -108,3 +108,16 @@ def from_params(params, **meta) -> dict:
          "temperature": s(d.temperature), "dz_temperature": s(a.dz_temperature)}
     g.update(meta)
     return validate_gains(g)
+
+
+def params_from_theta(prob, theta: dict, base: dict):
+    """HRCParams with the tuned fields from ``theta`` (differentiable); release thresholds keep
+    the base file's ratio to the on thresholds."""
+    p = to_params(base, prob.step.params)
+    e = {k: jnp.exp(v) for k, v in theta.items()}
+    d, a = p.detection, p.admittance
+    rat = jnp.asarray(d.th_off) / jnp.asarray(d.th_on)
+    nrat = jnp.asarray(d.norm_off) / jnp.asarray(d.norm_on)
+    det = d._replace(th_on=e["th_on"], th_off=rat * e["th_on"], norm_on=e["norm_on"], norm_off=nrat * e["norm_on"])
+    adm = a._replace(kr=e["kr"], r_th=e["r_th"])
+    return p._replace(residual=p.residual._replace(gain=e["G"]), detection=det, admittance=adm)

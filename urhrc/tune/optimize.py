@@ -23,7 +23,7 @@ import numpy as np
 import optax
 
 from . import objective as ob
-from .gains import from_params, paper_gains, to_params, validate_gains
+from .gains import from_params, paper_gains, params_from_theta, to_params, validate_gains  # noqa: F401
 
 #: tuned fields and their (low, high) bounds
 BOUNDS = {"G": (0.5, 200.0), "kr": (0.01, 2.0), "th_on": (0.2, 60.0), "norm_on": (1.0, 60.0), "r_th": (1.0, 60.0)}
@@ -70,19 +70,6 @@ def theta_from_gains(gains: dict) -> dict:
 
 def clip_theta(theta: dict) -> dict:
     return {k: jnp.clip(v, np.log(BOUNDS[k][0]), np.log(BOUNDS[k][1])) for k, v in theta.items()}
-
-
-def params_from_theta(prob, theta: dict, base: dict):
-    """HRCParams with the tuned fields from ``theta`` (differentiable); release thresholds keep
-    the base file's ratio to the on thresholds."""
-    p = to_params(base, prob.step.params)
-    e = {k: jnp.exp(v) for k, v in theta.items()}
-    d, a = p.detection, p.admittance
-    rat = jnp.asarray(d.th_off) / jnp.asarray(d.th_on)
-    nrat = jnp.asarray(d.norm_off) / jnp.asarray(d.norm_on)
-    det = d._replace(th_on=e["th_on"], th_off=rat * e["th_on"], norm_on=e["norm_on"], norm_off=nrat * e["norm_on"])
-    adm = a._replace(kr=e["kr"], r_th=e["r_th"])
-    return p._replace(residual=p.residual._replace(gain=e["G"]), detection=det, admittance=adm)
 
 
 def gains_from_theta(prob, theta: dict, base: dict, **meta) -> dict:

@@ -3,7 +3,7 @@
 The simulated robot is quieter after a contact than a real one (docs/tuning.md), so gains tuned
 on simulation alone lower thresholds the real robot crosses. ``--real`` adds the robot's own
 contact-free recordings to the loss: each recording of the file (the ``urhrc regress
---recordings`` format, :mod:`urhrc.detect.gate`; its model and the tuned gains) is replayed
+--recordings`` format, :mod:`urhrc.tune.gate`; its model and the tuned gains) is replayed
 through a step of its own model with the same gains, and the surrogate terms ``miss`` and
 ``false`` of :mod:`urhrc.tune.objective` are computed on it:
 
@@ -152,7 +152,7 @@ def real_terms(prob, base: dict, real: RealData):
     ([miss, false, iso, push, still], each sum over its weight total; the same theta -> gains map
     as the simulated replay)."""
     from .objective import term_sums
-    from .optimize import params_from_theta
+    from .gains import params_from_theta
     shim = types.SimpleNamespace(step=real.step)
 
     def terms(theta, data):
