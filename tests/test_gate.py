@@ -25,7 +25,7 @@ def robot():
 def test_regress_recordings_gate(tmp_path, robot, capsys):
     """The recordings gate on a planted push and a contact-free run: written, rerun ok, fails when broken."""
     from urhrc import cli
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     a, ev = plant_push(at_rest(robot), robot, 5.0, 3, [-0.25, 0.0, 0.05], [0.0, 25.0, -40.0])
     io.save(io.Dataset(t=a["t"], q=a["q"], qd=a["qd"], current=a["current"], robot="ur10e"), tmp_path / "push.npz")
     r = at_rest(robot, seed=1)
@@ -72,7 +72,7 @@ def test_regress_recordings_gate(tmp_path, robot, capsys):
 @pytest.mark.skipif(not PUSH.exists(), reason=f"real UR10e data not found at {PUSH} (set URHRC_DATA)")
 def test_shipped_recordings_gate_holds():
     """data/regress/recordings.json: the real recordings rerun through urhrc detect give its stored metrics."""
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     doc = gate.load(ROOT / "data" / "regress" / "recordings.json")
     rows = gate.compare(doc, [gate.run_one(e) for e in doc["recordings"]])
     assert len(doc["recordings"]) == 15 and len(rows) == 2 * 15 + 3
@@ -85,7 +85,7 @@ def test_tune_real_rows_planted_pushes_and_loss(tmp_path, robot):
     """urhrc tune --real: pushes planted into a recording at rest; the loss's terms on them follow
     what urhrc detect finds (missed pushes at thresholds x10, no flag on the contact-free row)."""
     import types
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     from urhrc.tune.optimize import theta_from_gains
     from urhrc.tune.realdata import real_data, real_terms
     from urhrc.tune.regress import resolve_gains

@@ -15,7 +15,7 @@ def main_regress(argv=None) -> int:
                                    "tolerance (the rule: urhrc.tune.regress).")
     p.add_argument("--baseline", default=None, help="baseline JSON (default: the one shipped with urhrc)")
     p.add_argument("--recordings", default=None, metavar="FILE",
-                   help="also rerun the recordings of this file (urhrc.detect.gate; e.g. data/regress/recordings.json)")
+                   help="also rerun the recordings of this file (urhrc.tune.gate; e.g. data/regress/recordings.json)")
     p.add_argument("--gains", default=None, help="gains JSON to check (default: the baseline's, and each recording's)")
     p.add_argument("--set", dest="override", default=None,
                    help='override gains, e.g. "G=1.8" or "th_scale=3" (all thresholds x3)')
@@ -30,7 +30,7 @@ def main_regress(argv=None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     p.add_argument("--x64", action="store_true", help="(ignored: the set runs in the baseline's own dtype)")
     a = p.parse_args(argv)
-    from urhrc.detect import gate
+    from urhrc.tune import gate
     from urhrc.tune.gains import load_gains
     from urhrc.tune.regress import BaselineError, format_table, load_baseline, make_baseline, regress, resolve_gains
     try:

@@ -168,7 +168,7 @@ def main_tune(argv=None) -> int:
         _precheck(a)
         a.weights = _weights(a.weight)
         if a.check or a.real:
-            from urhrc.detect import gate
+            from urhrc.tune import gate
             a.check_doc = gate.load(a.check) if a.check else None
             a.real_doc = gate.load(a.real) if a.real else None
     except ValueError as exc:
@@ -242,7 +242,7 @@ def _tune(a, rep) -> int:
     gains.update(_detector_extras(a))
     bad = []
     if a.check:
-        from urhrc.detect import gate
+        from urhrc.tune import gate
         with rep.stage(f"checking the tuned gains on the {len(a.check_doc['recordings'])} recording(s) of {a.check}"):
             with jax.enable_x64(True):                       # as urhrc detect runs them
                 checked, bad = gate.check(a.check_doc, gains, a.max_false, a.min_detection)

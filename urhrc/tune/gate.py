@@ -68,7 +68,7 @@ def load(path) -> dict:
                         f"'{FORMAT}'") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("recordings"), list):
         raise GateError(f"--recordings '{p}' is not a '{FORMAT}' file (no 'format' / 'recordings'); fix: see "
-                        "urhrc/detect/gate.py for the layout")
+                        "urhrc/tune/gate.py for the layout")
     base = p.resolve().parent
     out = []
     for k, e in enumerate(doc["recordings"]):
@@ -96,8 +96,8 @@ def run_one(entry: dict, gains: dict | None = None, override: str | None = None)
     from .. import io
     from ..io.events import read_events
     from ..io.gains import load as load_gains
-    from ..tune.regress import resolve_gains
-    from . import core, score
+    from .regress import resolve_gains
+    from ..detect import core, score
     g = load_gains(entry["gains"]) if gains is None else gains
     if override:
         g = resolve_gains({}, g, override)
@@ -121,7 +121,7 @@ def run_one(entry: dict, gains: dict | None = None, override: str | None = None)
 
 def compare(doc: dict, results: list[dict]) -> list[dict]:
     """Rows ``{"recording", "metric", "baseline", "now", "tolerance", "verdict"}`` of every gated metric."""
-    from ..tune.regress import _higher, verdict
+    from .regress import higher_is_better, verdict
     tol = {**DEFAULT_TOLERANCE, **(doc.get("tolerance") or {})}
     rows = []
     for e, m in zip(doc["recordings"], results):
@@ -132,13 +132,13 @@ def compare(doc: dict, results: list[dict]) -> list[dict]:
             o = float("nan") if old.get(k) is None else float(old[k])
             n = float("nan") if m.get(k) is None else float(m[k])
             rows.append({"recording": e["name"], "metric": k, "baseline": old.get(k), "now": m.get(k),
-                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k])), "higher_is_better": _higher(k)})
+                         "tolerance": tol[k], "verdict": verdict(k, o, n, float(tol[k])), "higher_is_better": higher_is_better(k)})
     return rows
 
 
 def format_rows(rows: list[dict]) -> str:
     """The plain-text table of :func:`compare` (recording, metric, baseline, now, tolerance, verdict)."""
-    from ..tune.regress import format_table
+    from .regress import format_table
     return format_table(rows, lead="recording")
 
 

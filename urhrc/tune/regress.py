@@ -117,7 +117,8 @@ def run_set(spec: dict, gains: dict, backend: str | None = None, progress=None) 
         return evaluate(prob, scen, gains, backend=backend or s["backend"])
 
 
-def _higher(key: str) -> bool:
+def higher_is_better(key: str) -> bool:
+    """Whether a larger value of metric ``key`` is better (detection rate, isolation, ...)."""
     return any(key.startswith(p) for p in HIGHER_IS_BETTER)
 
 
@@ -144,7 +145,7 @@ def verdict(key: str, old: float, new: float, tol: float) -> str:
         if np.isfinite(old) and not np.isfinite(new) and not key.startswith(("polish", "detection_rate_by")):
             return "worse"                        # e.g. no detection at all: no delay left to measure
         return "not gated"
-    higher = _higher(key)
+    higher = higher_is_better(key)
     if higher and old <= tol:
         return "not gated"
     d = (new - old) if higher else (old - new)
@@ -162,7 +163,7 @@ def compare_table(metrics: dict, baseline: dict, tol: dict | None = None) -> lis
     for k, old, new in _rows(metrics, baseline):
         t = _tol(k, tol)
         out.append({"metric": k, "baseline": old, "now": new, "tolerance": t, "verdict": verdict(k, old, new, t),
-                    "higher_is_better": _higher(k)})
+                    "higher_is_better": higher_is_better(k)})
     return out
 
 
@@ -176,7 +177,7 @@ def compare(metrics: dict, baseline: dict, tol: dict | None = None) -> list:
 def ungateable(base: dict) -> list:
     """Metrics of a baseline that can never fail (higher-is-better baselines at or below their tolerance)."""
     m, tol = base.get("metrics", {}), base.get("tolerance", {})
-    return [k for k, old, _ in _rows(m, m) if _higher(k) and np.isfinite(old) and old <= _tol(k, tol)]
+    return [k for k, old, _ in _rows(m, m) if higher_is_better(k) and np.isfinite(old) and old <= _tol(k, tol)]
 
 
 def _num(key: str, v) -> str:
@@ -197,7 +198,7 @@ def _num(key: str, v) -> str:
 
 def format_table(rows: list, lead: str | None = None) -> str:
     """The plain-text table of :func:`compare_table` (metric, baseline, now, tolerance, verdict);
-    ``lead``: a row key shown first (e.g. ``"recording"`` for :func:`urhrc.detect.gate.compare`)."""
+    ``lead``: a row key shown first (e.g. ``"recording"`` for :func:`urhrc.tune.gate.compare`)."""
     head = ((lead,) if lead else ()) + ("metric", "baseline", "now", "tolerance", "verdict")
     body = [((r[lead],) if lead else ()) + (
              r["metric"], _num(r["metric"], r["baseline"]), _num(r["metric"], r["now"]),
