@@ -71,7 +71,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .effects import EffectType, register
+from .registry import EffectType, register
 
 
 class MemoryState(NamedTuple):

@@ -52,7 +52,7 @@ def _rigid_folded(robot: Robot):
         other parameters set, or an inertia that is not positive definite once merged into link n).
     """
     from .dynamics import inertia_to_params, params_to_inertia
-    from .effects import effective_armature, effective_gravity, link_params_extra
+    from .registry import effective_armature, effective_gravity, link_params_extra
     g = np.asarray(effective_gravity(robot), float)
     arm = np.asarray(effective_armature(robot), float)
     mass = np.asarray(robot.mass, float).copy()

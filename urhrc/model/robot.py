@@ -231,7 +231,7 @@ def validate(robot: Robot, n_joints: int | None = None) -> Robot:
 
 
 def _validate_effects(robot: Robot, n: int) -> None:
-    from .effects import REGISTRY, Effect           # effects imports nothing from here
+    from .registry import REGISTRY, Effect           # the registry imports nothing of the model
     effects = robot.effects
     if not isinstance(effects, tuple):
         raise RobotDescriptionError(f"robot.effects must be a tuple of urhrc.Effect, got {type(effects).__name__}")
