@@ -199,7 +199,7 @@ def _inputs(a, prog):
     """Everything the command needs, loaded and checked before any computation or file is written."""
     from urhrc.model.robot import RobotDescriptionError
     from urhrc.model.store import resolve_model
-    from urhrc.identify._common import check_robot_name
+    from urhrc.identify import check_robot_name
     from urhrc.identify.workflow import classify
     try:
         nominal = resolve_model(a.robot)

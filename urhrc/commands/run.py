@@ -147,8 +147,8 @@ def main_run(argv=None) -> int:
             backend = make_backend(args.robot, rate, duration=args.duration, realtime=args.realtime,
                                    robot=step.robot, connect_timeout=args.connect_timeout)
             if isinstance(backend, SimBackend):
-                from urhrc.runtime.export import _robot_matches
-                if _robot_matches(backend.robot, step.header):
+                from urhrc.runtime.export import robot_mismatch
+                if robot_mismatch(backend.robot, step.header):
                     print(f"note: the step's model ('{step.header['robot_name']}') is not the simulated robot "
                           "(paper_truth with its tool): expect model-error residuals and false contacts; "
                           "`urhrc run` without --step uses the simulated robot's own model", file=sys.stderr)

@@ -14,6 +14,7 @@ from functools import lru_cache
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import signal
 
 from ..model import dynamics as dyn
 from ..model import effects as fx
@@ -73,14 +74,10 @@ def gravity_jacobian(robot, q):
 # ------------------------------------------------------------------ signal helpers
 
 def lowpass(x, fs, cutoff, order=4):
-    """Zero-phase Butterworth low-pass along axis 0 (identify.filtering's if present)."""
-    try:
-        from ..identify.filtering import lowpass as lp
-        return lp(x, fs, cutoff, order)
-    except ImportError:  # pragma: no cover - fallback while identify is being written
-        from scipy import signal
-        b, a = signal.butter(order, cutoff / (0.5 * fs))
-        return signal.filtfilt(b, a, np.asarray(x, float), axis=0)
+    """Zero-phase Butterworth low-pass along axis 0 (``filtfilt``, Gustafsson's initial conditions:
+    the same filter as :func:`urhrc.identify.filtering.lowpass`, which sits in a layer above)."""
+    b, a = signal.butter(order, cutoff / (0.5 * fs))
+    return signal.filtfilt(b, a, np.asarray(x, float), axis=0, method="gust")
 
 
 def derivative(x, t):

@@ -9,6 +9,7 @@ Fourier trajectories), :func:`save_robot` / :func:`load_robot`. Reports and figu
 :mod:`urhrc.report.identify`.
 Computations run in float64 (``jax.enable_x64`` inside each entry point).
 """
+from ._common import check_robot_name
 from .errors import IdentificationError
 from .filtering import FilterSpec, derivatives, lowpass, prepare
 from .friction import FrictionFit, fit_friction_lm, fit_friction_nm, friction_model
@@ -21,7 +22,7 @@ from .pipeline import IdentifyOptions, IdentifyResult, identify_model
 from ..model.store import load_model as load_robot, save_model as save_robot
 
 
-__all__ = ["IdentificationError", "FilterSpec", "derivatives", "lowpass", "prepare", "FrictionFit",
+__all__ = ["check_robot_name", "IdentificationError", "FilterSpec", "derivatives", "lowpass", "prepare", "FrictionFit",
            "fit_friction_lm", "fit_friction_nm", "friction_model", "GainFit", "GravityFit", "K1Fit",
            "PaperResult", "assemble_robot", "combine_xi", "fit_drive_gains", "fit_gravity", "fit_k1",
            "friction_residuals", "identify_paper", "predict_currents", "static_poses", "Experiment",

@@ -333,7 +333,7 @@ def save_step(step: CompiledStep, path) -> Path:
     return path
 
 
-def _robot_matches(robot, header) -> str | None:
+def robot_mismatch(robot, header) -> str | None:
     """None if ``robot`` (Robot / name / path) matches the header, else a reason."""
     from ..model.store import robot_to_dict
     from ..model.robot import Robot
@@ -399,7 +399,7 @@ def load_step(path, robot=None, rate: float | None = None, strict_versions: bool
                             f"fix: `urhrc export --rate {float(rate):g}` (the acceleration and position "
                             "limits and the residual depend on the period)")
     if robot is not None:
-        why = _robot_matches(robot, header)
+        why = robot_mismatch(robot, header)
         if why:
             raise StepFileError(f"'{path}': {why}; fix: export the step for this robot")
     _check_x64(header["dtype"])
