@@ -159,7 +159,7 @@ class PlantDriver:
 
     @property
     def _d(self):
-        return self.plant._c.data[0]
+        return self._c.data[0]
 
     @property
     def t(self) -> float:
