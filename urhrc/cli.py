@@ -93,10 +93,13 @@ def main(argv=None) -> int:
         print(f"urhrc: unknown command {cmd!r}\n\n{_usage()}", file=sys.stderr)
         return 2
     if cmd == "run" and from_command_line:
-        # the control loop: a fast allocator takes a third off each step call (urhrc.runtime.malloc);
-        # it must be loaded at process start, so the command re-executes itself once
-        # (SIGINT is held pending across the exec: the new process's handler takes it)
-        from .runtime.malloc import reexec_with_fast_malloc
+        # the arguments first (a usage error answers at once), then the control loop: a fast
+        # allocator takes a third off each step call (urhrc._malloc); it must be loaded at process
+        # start, so the command re-executes itself once (SIGINT is held pending across the exec:
+        # the new process's handler takes it). Neither imports JAX.
+        from .commands.run import run_parser
+        run_parser().parse_args(rest)
+        from ._malloc import reexec_with_fast_malloc
         _interrupt.block()
         try:
             reexec_with_fast_malloc()

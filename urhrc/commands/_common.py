@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -20,3 +21,18 @@ def positive(kind=float, zero: bool = False):
         return v
     parse.__name__ = kind.__name__
     return parse
+
+
+def starting(prog: str, quiet: bool = False, what: str = "JAX") -> None:
+    """A command's first line, printed right after its arguments are parsed and before the heavy
+    imports (``what``: what loads next), so that nothing is silent for seconds. On a terminal only:
+    on a pipe or a file (logs, tests) the lines that follow say the same, and an input error stays
+    the only line."""
+    if quiet:
+        return
+    try:
+        tty = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        tty = False
+    if tty:
+        print(f"{prog}: loading {what} ...", file=sys.stderr, flush=True)

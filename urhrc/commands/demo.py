@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 
 
 def sinusoid(t):
     """The paper's validation trajectory: q, qd, qdd of shape (N, 6) for times t (N,) [s]."""
+    import numpy as np
     t = np.asarray(t, float)[:, None]
     w = np.pi / 20.0
     off = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
@@ -32,6 +32,7 @@ def main(robot_name: str = "ur10", duration: float = 40.0, rate: float = 125.0, 
 
 
 def _main(rep, robot_name, duration, rate, print_every):
+    import numpy as np
     import jax
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
@@ -76,4 +77,6 @@ def main_cli(argv=None) -> int:
     p.add_argument("--duration", type=positive(float), default=40.0, help="trajectory length [s]")
     p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     a = p.parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc demo", a.quiet)
     return main(robot_name=a.robot, duration=a.duration, quiet=a.quiet)

@@ -14,7 +14,6 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
 
 
 def detect_parser():
@@ -51,6 +50,7 @@ def _read_gains(path):
 
 
 def _result_dataset(ds, res, name):
+    import numpy as np
     from urhrc import io
     labels = {"r": res["r"], "contact": res["contact"].astype(bool), "link": res["link"].astype(np.int64),
               "threshold": res["th"], "baseline": res["baseline"], "reason": res["reason"].astype(np.int64)}
@@ -60,6 +60,8 @@ def _result_dataset(ds, res, name):
 
 def main_detect(argv=None) -> int:
     args = detect_parser().parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc detect", args.quiet)
     import jax
     jax.config.update("jax_enable_x64", True)
     from urhrc import io

@@ -36,6 +36,8 @@ def main_diagnose(argv=None) -> int:
                     help="seconds dropped at both ends of each recording")
     ap.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     a = ap.parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc diagnose", a.quiet)
     from urhrc import io
     from urhrc.diagnose import add_effect, before_after, diagnose, save_model
     from urhrc.report.diagnose import before_after_figure, before_after_table, write_diagnosis

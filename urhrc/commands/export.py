@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 import sys
 
-from urhrc.commands._common import ArgumentParser, positive
+from urhrc.commands._common import ArgumentParser, positive, starting
 
 
 def _x64():
@@ -29,6 +29,7 @@ def export_parser(p=None):
 
 def main_export(argv=None) -> int:
     args = export_parser().parse_args(argv)
+    starting("urhrc export", args.quiet)
     _x64()
     from urhrc.runtime.export import StepFileError, export_step, resolve_gains, resolve_robot, save_step
     from urhrc._progress import Reporter

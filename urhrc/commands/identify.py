@@ -40,12 +40,8 @@ import argparse
 import glob
 import json
 import sys
-import threading
-import time
 import warnings
 from pathlib import Path
-
-from urhrc.identify.errors import IdentificationError
 
 __all__ = ["main_identify", "build_parser"]
 
@@ -104,53 +100,43 @@ def build_parser():
 
 # ------------------------------------------------------------------ progress
 class _Progress:
-    """Stage lines on stderr, and a heartbeat every ``period`` s while a stage runs."""
+    """:class:`urhrc.identify.pipeline.Progress` on stderr through :class:`urhrc._progress.Reporter`:
+    stage lines (a ticking status on a terminal, a heartbeat every ~2 s on a pipe), the LM's
+    iterations as a bar with its ETA; WARNING lines even when quiet."""
 
     def __init__(self, quiet: bool, period: float = 2.0):
-        self.quiet, self.period = quiet, period
-        self.stage_name, self.t_stage, self.t_last = "", time.monotonic(), time.monotonic()
-        self.lm_state, self.iters = None, None
-        self.warnings = []
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self._thread = None
-        if not quiet:
-            self._thread = threading.Thread(target=self._beat, daemon=True)
-            self._thread.start()
+        from urhrc._progress import Reporter
+        self.quiet, self.iters, self.warnings, self._bar = quiet, None, [], None
+        self.rep = Reporter("urhrc identify", quiet=quiet, every=period).__enter__()
 
-    def _print(self, msg):
-        with self._lock:
-            print(f"urhrc identify: {msg}", file=sys.stderr, flush=True)
-            self.t_last = time.monotonic()
-
-    def _beat(self):
-        while not self._stop.wait(0.25):
-            if self.stage_name and time.monotonic() - self.t_last >= self.period:
-                msg = f"{self.stage_name} ... {time.monotonic() - self.t_stage:.0f} s"
-                if self.lm_state is not None:
-                    k, c = self.lm_state
-                    msg += f", LM iteration {k}/{self.iters}, cost {c:.6g}"
-                self._print(msg)
+    def _close_bar(self):
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
 
     def stage(self, name, announce: bool = True):
-        self.stage_name, self.t_stage, self.lm_state = name, time.monotonic(), None
-        if announce and not self.quiet:
-            self._print(name)
+        self._close_bar()
+        self.rep.begin(name, announce=announce)
 
     def info(self, msg):
-        if not self.quiet:
-            self._print(msg)
+        self.rep.say(msg)
 
     def warn(self, msg):
+        from tqdm import tqdm
         self.warnings.append(msg)
-        self._print(f"WARNING: {msg}")
+        tqdm.write(f"urhrc identify: WARNING: {msg}", file=sys.stderr)
+        sys.stderr.flush()
 
     def lm(self, k, cost, lam):          # called from inside the compiled LM loop
-        self.lm_state = (int(k), float(cost))
+        if self.iters and self._bar is None:
+            self._bar = self.rep.bar(int(self.iters), "LM iterations")
+        if self._bar is not None:
+            self._bar.update(max(int(k) - self._bar.n, 0), cost=float(cost))
 
     def close(self):
-        self._stop.set()
-        self.stage_name = ""
+        self._close_bar()
+        self.rep.end()
+        self.rep.__exit__(None, None, None)
 
 
 # ------------------------------------------------------------------ inputs
@@ -263,6 +249,9 @@ def _name(path):
 def main_identify(argv=None) -> int:
     """Entry point; returns the exit status (2: input or identification error, one line on stderr)."""
     a = build_parser().parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc identify", a.quiet, "JAX and SciPy")
+    from urhrc.identify.errors import IdentificationError
     prog = _Progress(a.quiet)
     try:
         return _main(a, prog, list(sys.argv[1:] if argv is None else argv))

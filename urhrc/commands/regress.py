@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 
-from urhrc._progress import Reporter
 from urhrc.commands._common import ArgumentParser
 
 
@@ -30,6 +29,8 @@ def main_regress(argv=None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     p.add_argument("--x64", action="store_true", help="(ignored: the set runs in the baseline's own dtype)")
     a = p.parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc regress", a.quiet)
     from urhrc.tune import gate
     from urhrc.tune.gains import load_gains
     from urhrc.tune.regress import BaselineError, format_table, load_baseline, make_baseline, regress, resolve_gains
@@ -47,6 +48,7 @@ def main_regress(argv=None) -> int:
     except (BaselineError, gate.GateError, ValueError) as exc:
         print(f"urhrc regress: error: {exc}", file=sys.stderr)
         return 2
+    from urhrc._progress import Reporter
     rep = Reporter("urhrc regress", quiet=a.quiet)
     rec_results = None
     with rep:

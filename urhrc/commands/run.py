@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from urhrc.commands._common import ArgumentParser, positive
+from urhrc.commands._common import ArgumentParser, positive, starting
 
 
 def _say(quiet):
@@ -92,6 +92,7 @@ def run_parser(p=None):
 def main_run(argv=None) -> int:
     args = run_parser().parse_args(argv)
     say = _say(args.quiet)
+    starting("urhrc run", args.quiet, "JAX and MuJoCo")
     from urhrc.runtime.export import StepFileError
     # input mistakes first: one line, exit 2, before JAX starts and before anything is written
     try:

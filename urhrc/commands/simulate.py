@@ -17,7 +17,10 @@ import sys
 import time
 
 from urhrc.commands._common import ArgumentParser, positive
-from urhrc.sim.experiments import EXPERIMENTS
+
+#: urhrc.sim.experiments.EXPERIMENTS, written here so that the arguments are parsed before JAX loads
+#: (tests/commands/test_first_second.py checks that the two agree)
+EXPERIMENTS = ("static_poses", "joint1", "friction", "sinusoid", "excitation", "hold")
 
 
 def build_parser():
@@ -77,6 +80,8 @@ def _options(a):
 
 def main_simulate(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc simulate", a.quiet, "JAX and MuJoCo")
     from pathlib import Path
     from urhrc.model.effects import make
     from urhrc.model.store import effect_from_spec, resolve_model

@@ -6,7 +6,6 @@ import os
 import sys
 import time
 
-from urhrc._progress import Reporter
 from urhrc.commands._common import ArgumentParser, positive
 from urhrc.commands.tune import _common, _precheck, _problem, _scen, _set_meta, _setup
 
@@ -20,6 +19,8 @@ def main_sweep(argv=None) -> int:
     p.add_argument("--chunk-rows", type=positive(int), default=8192, help="rows per batched rollout")
     p.add_argument("--out", default="sweep")
     a = p.parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc sweep", a.no_progress, "JAX and MuJoCo")
     from urhrc.tune.sweep import grid_points, parse_grid
     try:
         _precheck(a)
@@ -30,6 +31,7 @@ def main_sweep(argv=None) -> int:
         print(f"urhrc sweep: error: {exc}", file=sys.stderr)
         return 2
     pts = grid_points(grid, "random" if a.random else "grid", a.random, a.seed)
+    from urhrc._progress import Reporter
     rep = Reporter("urhrc sweep", quiet=a.no_progress)
     with rep:
         with rep.stage("starting JAX"):

@@ -8,7 +8,6 @@ import os
 import sys
 import time
 
-from urhrc._progress import Reporter
 from urhrc.commands._common import ArgumentParser, positive
 
 
@@ -164,6 +163,8 @@ def main_tune(argv=None) -> int:
     p.add_argument("--out", default="gains.json")
     p.add_argument("--table", default=None, help="also write the comparison table (Markdown) here")
     a = p.parse_args(argv)
+    from urhrc.commands._common import starting
+    starting("urhrc tune", a.no_progress, "JAX and MuJoCo")
     try:
         _precheck(a)
         a.weights = _weights(a.weight)
@@ -174,6 +175,7 @@ def main_tune(argv=None) -> int:
     except ValueError as exc:
         print(f"urhrc tune: error: {exc}", file=sys.stderr)
         return 2
+    from urhrc._progress import Reporter
     rep = Reporter("urhrc tune", quiet=a.no_progress)
     with rep:
         return _tune(a, rep)

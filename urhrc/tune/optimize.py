@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._progress import Bar
 from . import objective as ob
 from .gains import from_params, paper_gains, params_from_theta, to_params, validate_gains  # noqa: F401
 
@@ -30,36 +31,8 @@ BOUNDS = {"G": (0.5, 200.0), "kr": (0.01, 2.0), "th_on": (0.2, 60.0), "norm_on":
 TUNED = tuple(BOUNDS)
 
 
-class Progress:
-    """A small stderr progress bar (tqdm-free): ``with Progress(n, "tune") as p: p.update(1, loss=...)``."""
-
-    def __init__(self, total: int, desc: str = "", stream=None, enabled: bool = True, width: int = 28):
-        self.total, self.desc, self.n, self.width = int(total), desc, 0, width
-        self.stream = sys.stderr if stream is None else stream
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self.post = ""
-
-    def update(self, k: int = 1, **post):
-        self.n += k
-        if post:
-            self.post = " ".join(f"{a}={b:.4g}" if isinstance(b, float) else f"{a}={b}" for a, b in post.items())
-        if not self.enabled:
-            return
-        frac = self.n / max(self.total, 1)
-        el = time.perf_counter() - self.t0
-        eta = el / max(frac, 1e-9) - el if self.n else 0.0
-        bar = "#" * int(frac * self.width)
-        self.stream.write(f"\r{self.desc} [{bar:<{self.width}}] {self.n}/{self.total} {el:6.1f}s eta {eta:6.1f}s {self.post}  ")
-        self.stream.flush()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+#: the tuner's progress bar (urhrc._progress.Bar: tqdm on a terminal, a line every 2 s on a pipe)
+Progress = Bar
 
 
 def theta_from_gains(gains: dict) -> dict:
