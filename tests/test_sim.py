@@ -334,5 +334,7 @@ def test_bad_input_errors(plant0, scen_contact):
         sim.rollout(plant0, {"q0": 0}, None, 0.002)
     with pytest.raises(ValueError, match="timestep"):
         sim.Plant(urhrc.ur10(), timestep=0.0)
+    with pytest.raises(RuntimeError, match="c_reset"):
+        sim.Plant(urhrc.ur10()).c_step(np.zeros(6))
     with pytest.raises(ValueError, match="dt must be > 0"):
         sim.CSim(sim.Plant(urhrc.ur10()), 0.0, 1)

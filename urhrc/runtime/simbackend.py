@@ -1,7 +1,7 @@
 """The ``sim`` backend: the library's plant, :class:`urhrc.sim.Plant`, under a scripted operator.
 
 There is one plant. :class:`PlantDriver` steps a :class:`~urhrc.sim.Plant` (MuJoCo C,
-:class:`~urhrc.sim.rollout.CSim`'s ``reset`` / ``step``) once per control period and
+:class:`~urhrc.sim.csim.CSim`'s ``reset`` / ``step``) once per control period and
 turns a scenario's :class:`Contact` list into the plant's loads (``ext_force`` on a link,
 ``ee_wrench`` at :data:`TOOL_POINT` on the held part). Everything physical comes from the plant:
 the rigid body of ``truth.loaded_robot()``, the UR-like servo, friction of eq. (23) and the true
@@ -26,7 +26,7 @@ import numpy as np
 
 from ..model.kinematics import dh_transform, flange_pose, linear_jacobian
 from ..sim.plant import Plant
-from ..sim.rollout import CSim
+from ..sim.csim import CSim
 from ..sim.truth import paper_truth
 
 #: the paper's desired end-effector position (Section 5) [m]

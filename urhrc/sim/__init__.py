@@ -9,7 +9,8 @@
 from .truth import PAPER_FRICTION, Sensors, Truth, paper_truth
 from .plant import Labels, Plant, TrueState
 from .scenarios import Load, Scenario, load_at, quiet, reference, scenarios
-from .rollout import Controller, CSim, Traces, rollout, tracking_controller
+from .csim import CSim, Controller, tracking_controller
+from .rollout import Traces, rollout
 from .experiments import EXPERIMENTS, experiment
 
 __all__ = ["Plant", "paper_truth", "Truth", "Sensors", "PAPER_FRICTION", "scenarios", "Scenario", "Load",
