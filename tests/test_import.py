@@ -24,6 +24,15 @@ def test_model_layer_does_not_load_mujoco_optax_scipy():
 
 def test_lazy_names_resolve():
     out = subprocess.run([sys.executable, "-c", "import urhrc.diagnose.compare, urhrc\n"
-                          "print(callable(urhrc.diagnose), urhrc.make_effect.__name__, 'ur10' in dir(urhrc))"],
+                          "print(type(urhrc.diagnose).__name__, urhrc.diagnose_model is urhrc.diagnose.diagnose, "
+                          "urhrc.make_effect.__name__, 'ur10' in dir(urhrc))"],
                          capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["True", "make", "True"]
+    assert out == ["module", "True", "make", "True"]     # urhrc.diagnose is one thing: the package
+
+
+def test_every_public_name_resolves_to_what_the_table_says():
+    import importlib
+
+    import urhrc
+    for name, (mod, attr) in urhrc._PUBLIC.items():
+        assert getattr(urhrc, name) is getattr(importlib.import_module(mod, "urhrc"), attr), name

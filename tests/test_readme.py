@@ -37,3 +37,17 @@ def test_snippet_runs_as_written_and_prints_what_it_says(k, tmp_path):
     assert len(printed) == len(want), (printed, want)
     for got, pattern in zip(printed, want):
         assert re.fullmatch(pattern, got), (got, pattern)
+
+
+@pytest.mark.slow          # compiles the exported step and the plant (30-60 s on 2 cores)
+def test_control_process_example_runs(tmp_path):
+    """``examples/control_process.py`` (the README's control-process section): the step built in-process
+    from the shipped model folder and gains, 1 s ticked at 500 Hz against the simulated UR10e, no stop."""
+    assert "examples/control_process.py" in open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
+    r = subprocess.run([sys.executable, os.path.join(REPO, "examples", "control_process.py"), "--seconds", "1"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    m = re.search(r"^(\d+) cycles at 500 Hz: tick p50 (\d+) us, p99 (\d+) us .*stop reason (\d+)$", r.stdout, re.M)
+    assert m, r.stdout
+    assert int(m.group(1)) == 500 and int(m.group(4)) == 0, r.stdout       # every cycle ran, no safety stop
+    assert 0 < int(m.group(2)) <= int(m.group(3))
