@@ -16,6 +16,7 @@ import numpy as np
 
 from .candidates import candidates, effect_current, fitted_effect, grid_bases, polish, to_params, Fit
 from .transfer import MIN_EXPLAINED, moving_joints, refit_gains, score, summary, units, worse
+from .refit import fit_fixed
 
 AT_NOISE = 1.1           # the error must be above 1.1 x the noise floor somewhere
 
@@ -93,7 +94,6 @@ def attribute(ctxs, sigmas, max_effects=3, kinds=None, n_blocks=5, names=None):
     "confidence": (level, margin), "refit": held-out gains of re-fitting the model's own
     parameters ((n,) per joint, all joints), "r_before": [(N, n)], "r_after": [(N, n)] or None}`` (per recording).
     """
-    from .refit import fit_fixed
     if not isinstance(ctxs, (list, tuple)):
         ctxs, sigmas = [ctxs], [sigmas]
     us = units(ctxs, names, n_blocks)

@@ -18,6 +18,8 @@ import itertools
 import numpy as np
 
 from ..model.effects import REGISTRY, Effect, make, apply_trajectory
+from ..model.effects import EffectInput
+from ..model.effects import PAYLOAD_PARAMS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +115,6 @@ def _stateful_scan(kind):
     kind on one joint over a recording, one ``jax.lax.scan`` per parameter point (vmapped)."""
     import jax
     import jax.numpy as jnp
-    from ..model.effects import EffectInput
     t = REGISTRY[kind]
 
     def one(p, q, qd, qdd, tt, tau, K):
@@ -281,7 +282,6 @@ def _payload_basis(c, ctx, nl):
 
 
 def _payload_predict(e, ctx, i_model):
-    from ..model.effects import PAYLOAD_PARAMS
     th = np.array([float(np.asarray(e.params[k])) for k in PAYLOAD_PARAMS])
     return ctx.payload_regressor() @ th / ctx.K
 

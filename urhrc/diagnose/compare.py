@@ -19,6 +19,8 @@ from scipy import signal
 from ..model import dynamics as dyn
 from ..model import effects as fx
 from ..model.effects import EffectInput
+from ..model.regressors import regressor_batch
+from ..model.batching import padded_map
 
 # ------------------------------------------------------------------ jitted model evaluations
 
@@ -26,7 +28,6 @@ from ..model.effects import EffectInput
 @lru_cache(maxsize=None)
 def _jitted():
     # the model's batched closed forms (urhrc.model.dynamics / regressors), jitted once per shape
-    from ..model.regressors import regressor_batch
 
     def rigid(robot, q, qd, qdd):
         return dyn.rnea_batch(robot, q, qd, qdd)
@@ -42,7 +43,6 @@ def _jitted():
 
 
 def _padded(fn, robot, *xs):
-    from ..model.batching import padded_map        # fixed chunk shapes: one compilation per function
     # only the rigid-body effects reach the kernels: the torque and measurement ones would make a
     # new pytree (a new trace and compilation) per effect set without changing the result
     rigid = tuple(e for e in robot.effects if e.type.rigid is not None)

@@ -16,6 +16,9 @@ import numpy as np
 
 from ..model import dynamics as dyn
 from ..model.effects import EffectInput, apply_measurement, apply_trajectory, effect_torque, make
+from ..io import Dataset
+from ..sim.truth import paper_truth
+from .compare import rigid_torque, derivative
 
 #: the kinds a hidden case draws from (eq. (23)'s sigmoid is in every model already)
 HIDDEN_KINDS = ("viscous", "coulomb", "stribeck", "load_friction", "drift_friction", "armature",
@@ -128,9 +131,6 @@ def hidden_effect_case(key_or_seed=0, n_effects: int = 1, noise: float = 1.0, T:
       included, ``meta["model"]`` says the model to diagnose it with: ``paper_truth().robot``)
       and the tuple of hidden :class:`~urhrc.model.effects.Effect`.
     """
-    from ..io import Dataset
-    from ..sim.truth import paper_truth
-    from .compare import rigid_torque, derivative
     seed = key_or_seed
     if not isinstance(seed, (int, np.integer)):
         seed = int(np.asarray(jax.random.key_data(seed)).ravel()[-1]) if hasattr(jax.random, "key_data") else int(np.asarray(seed).ravel()[-1])
@@ -168,5 +168,4 @@ def hidden_effect_case(key_or_seed=0, n_effects: int = 1, noise: float = 1.0, T:
 
 def case_model():
     """The model the hidden cases are diagnosed with: the true robot without the hidden effects."""
-    from ..sim.truth import paper_truth
     return paper_truth(noise=0.0).robot

@@ -14,6 +14,9 @@ from ..model.effects import REGISTRY, Effect, make
 from ..model.store import load_model, save_model  # noqa: F401  (the model folder, re-exported)
 from .candidates import Candidate, effect_current, fit_candidate, polish
 from .compare import context, noise_floor
+from ..model.dynamics import eq23, link_params, params_to_inertia
+from ..model.robot import Friction
+from .compare import link_regressor, trajectory
 
 
 def add_effect(model, data, what, joint: int | None = None, **params):
@@ -167,9 +170,6 @@ def fit_rigid_friction(data, robot, ridge: float = 1e-2, alpha=30.0, armature: b
     Returns:
       the fitted :class:`urhrc.Robot` (``robot``'s effects kept).
     """
-    from ..model.dynamics import eq23, link_params, params_to_inertia
-    from ..model.robot import Friction
-    from .compare import link_regressor, trajectory
     datas = list(data) if isinstance(data, (list, tuple)) else [data]
     K = np.asarray(robot.drive_gain, float)
     n = robot.n

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from .candidates import Fit
+from ..model.effects import REGISTRY
+from .candidates import Candidate
 
 
 def _name(kind):
-    from ..model.effects import REGISTRY
     d = REGISTRY[kind].description
     return d.split(":")[0]
 
@@ -40,7 +41,6 @@ class Finding:
 
     @property
     def candidate(self):
-        from .candidates import Candidate
         return Candidate(self.kind, self.joint)
 
     @property

@@ -55,6 +55,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from ..model.dynamics import eq23
+from .compare import link_regressor
 
 #: a finding explains at least this fraction of the held-out error (noise included) on its joints
 #: (an effect size, so that a sliver of a long recording's error is no finding: a 5 % drop of its RMS)
@@ -233,8 +235,6 @@ def refit_bases(ctx, J):
     ``alpha``, ``nu``), as columns ``(N, |J|, 60 + 4 |J|)`` [A] of one grid point. (A drive-gain
     scale is in their span: it scales the rigid-body torque, linear in the link parameters, and
     the friction.)"""
-    from ..model.dynamics import eq23
-    from .compare import link_regressor
     key = ("refit", tuple(J))
     if key in ctx._cache:
         return ctx._cache[key]

@@ -31,6 +31,7 @@ from ._common import (check_robot_name, link_params, padded_map, payload_only_pa
                       rms, x64)
 from .errors import IdentificationError
 from .filtering import FilterSpec, prepare
+from . import friction as fr
 
 __all__ = ["GravityFit", "GainFit", "K1Fit", "PaperResult", "static_poses", "fit_gravity",
            "payload_xi", "fit_drive_gains", "fit_k1", "align_twins", "friction_residuals",
@@ -509,7 +510,6 @@ def identify_paper(nominal: Robot, static, static_payload=None, payload_mass: fl
       K_fallback: gains to use where none can be estimated (default: the nominal ones).
     """
     import time
-    from . import friction as fr
     tm = {}
     t0 = time.perf_counter()
     check_robot_name(nominal, static, "static experiment")

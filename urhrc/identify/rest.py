@@ -45,6 +45,11 @@ import dataclasses
 import numpy as np
 
 from ._common import x64
+from ..model.robot import Friction
+from .workflow import MEMORY, predict
+from .workflow import MOVING
+from .workflow import REST
+from .workflow import MEMORY, MOVING, fit_memory_friction, moved_before, predict
 
 __all__ = ["CHOICES", "RestFit", "fit_rest", "friction_profile", "rest_residuals", "rest_stage"]
 
@@ -87,8 +92,6 @@ def rest_residuals(robot, prepared):
 
     ``robot``'s effects other than ``memory_friction`` are part of the model the residual is taken of.
     """
-    from ..model.robot import Friction
-    from .workflow import MEMORY, predict
     n = len(np.asarray(robot.friction.a))
     base = robot.replace(friction=Friction.zeros(n), effects=tuple(e for e in robot.effects if e.kind != MEMORY))
     return [np.asarray(p.current) - predict(base, p) for p in prepared]
@@ -102,7 +105,6 @@ def friction_profile(e, qd, alpha, nus, moving: float | None = None):
       qd: list of (N,) filtered velocities [rad/s]; alpha: the joint's eq. (23) ``alpha`` [s/rad].
       nus: (G,) [rad/s]; moving: the speed above which a sample is moving [rad/s] (default MOVING).
     """
-    from .workflow import MOVING
     moving = MOVING if moving is None else moving
     E = np.concatenate(e)
     V = np.concatenate(qd)
@@ -125,7 +127,6 @@ def _eq23(p, qd):
 def _candidates(fr, e, qd, j):
     """The eq. (23) parameter tuples ``(a, b, S, alpha, nu)`` of joint ``j`` for each of
     :data:`CHOICES`, fitted on the given recordings (``e``, ``qd``: lists of (N, 6))."""
-    from .workflow import REST
     al = float(fr.alpha[j])
     fitted = tuple(float(np.asarray(getattr(fr, k))[j]) for k in ("a", "b", "S", "alpha", "nu"))
     ej, vj = [x[:, j] for x in e], [x[:, j] for x in qd]
@@ -156,7 +157,6 @@ def _candidates(fr, e, qd, j):
 
 def _with_friction(robot, params):
     """``robot`` with eq. (23) of each joint from ``params`` (6 tuples ``(a, b, S, alpha, nu)``)."""
-    from ..model.robot import Friction
     P = np.asarray(params, float)                                        # (6, 5)
     return robot.replace(friction=Friction(*(P[:, k].copy() for k in range(5))))
 
@@ -177,7 +177,6 @@ def fit_rest(robot, prepared, memory: bool = True, min_gain: float = 0.1, max_mo
     Returns:
       :class:`RestFit` (its ``robot`` carries no ``memory_friction``: that stage runs next).
     """
-    from .workflow import MEMORY, MOVING, fit_memory_friction, moved_before, predict
     base = robot.replace(effects=tuple(x for x in robot.effects if x.kind != MEMORY))
     e = rest_residuals(base, prepared)
     qd = [np.asarray(p.qd) for p in prepared]

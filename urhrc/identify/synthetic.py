@@ -15,6 +15,7 @@ from ..io import Dataset
 from ..model.dynamics import eq23
 from ..model.robot import Robot
 from ._common import rigid_body_torque
+from ..model.effects import recording_currents
 
 __all__ = ["simulate", "static_poses_experiment", "joint1_experiment", "friction_experiment",
            "sinusoid_experiment", "PAYLOAD_COM"]
@@ -32,7 +33,6 @@ def _currents(robot, q, qd, qdd, t=None):
     i = tau / np.asarray(robot.drive_gain) + fr
     if not robot.effects:
         return i
-    from ..model.effects import recording_currents
     t = np.arange(len(q)) * 0.008 if t is None else np.asarray(t, float)
     return np.asarray(recording_currents(robot, t, q, qd, qdd, i, tau))
 

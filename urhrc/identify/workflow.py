@@ -28,6 +28,15 @@ from ..model.memory import dahl_step
 from ._common import rms, x64
 from .errors import IdentificationError
 from .filtering import prepare
+from ..io import Dataset
+from .paper import predict_currents
+from .filtering import Prepared
+from ..diagnose.compare import context
+from ..diagnose.candidates import effect_current
+from ..model.dynamics import eq23
+from ..diagnose.candidates import Candidate, effect_current
+from ..diagnose.compare import context, noise_floor
+from ..diagnose.refit import fit_fixed
 
 __all__ = ["MOVING", "REST", "classify", "pose_set", "choose_method", "fit_memory_friction", "predict",
            "regime_errors", "moved_before", "MemoryFit", "effect_plan", "effect_currents", "fit_effects",
@@ -69,7 +78,6 @@ def pose_set(datasets, max_speed: float = 0.05, tol: float = 1e-3):
     recording may hold one row per pose (``urhrc.sim`` static poses), one pose held for a while
     (the UR10e ``p1``..``p7``), or a positioning program that rests in each pose.
     """
-    from ..io import Dataset
     Q, I = [], []
     for d in datasets:
         still = np.all(np.abs(d.qd) <= max_speed, axis=1) | _is_pose_set(d)
@@ -126,7 +134,6 @@ def predict(robot, prep, memory: bool = True, segments=None):
     ``segments``: start rows of the separate runs in ``prep`` (``meta['segments']`` of a
     concatenation): each run starts its effects' state afresh.
     """
-    from .paper import predict_currents
     i = predict_currents(robot.replace(effects=()), prep.q, prep.qd, prep.qdd)
     if not memory or not robot.effects:
         return np.asarray(i)
@@ -167,7 +174,6 @@ def moved_before(moving, segments=None):
 
 def _prepare_eval(ds, spec):
     """:func:`prepare` without trimming; a pose set (rows ~1 s apart, or few rows) unfiltered, at rest."""
-    from .filtering import Prepared
     dt = np.diff(ds.t)
     if ds.n_samples < 30 or np.median(dt) > 0.1:
         z = np.zeros_like(ds.q)
@@ -358,7 +364,6 @@ def effect_currents(robot, datas, extras=None, exclude=LM_APPLIES):
     ``extras``: per recording, effects appended to the robot for it only (the payload of a
     loaded run). The model is evaluated as diagnosis does (:func:`urhrc.diagnose.compare.context`).
     """
-    from ..diagnose.compare import context
     extras = extras or [()] * len(datas)
     keep = tuple(e for e in robot.effects if e.kind in exclude)
     out = []
@@ -405,7 +410,6 @@ def free_params(e) -> tuple:
 def residual_rms(robot, effects, datas, extras=None):
     """RMS (n,) [A] over all ``datas`` of the current the model ``robot`` with ``effects``
     (``memory_friction`` left out) does not explain; ``extras`` as in :func:`fit_effects`."""
-    from ..diagnose.compare import context
     extras = extras or [()] * len(datas)
     return rms(np.concatenate([context(_with(robot, effects, ex), d).r for d, ex in zip(datas, extras)]))
 
@@ -422,8 +426,6 @@ def _identifiability(c, ctxs, rs, sigma, p, free, robot):
     terms of the joint reproduce (:data:`CONFOUNDED`), or free parameters that trade against each
     other (condition number > 1e6); ``se`` the standard errors with those eq. (23) terms free.
     """
-    from ..diagnose.candidates import effect_current
-    from ..model.dynamics import eq23
     J = list(range(ctxs[0].n)) if c.joint < 0 else [c.joint]
     w = 1.0 / np.asarray(sigma)[J]
 
@@ -482,9 +484,6 @@ def fit_effects(robot, datas, plan=None, extras=None, sweeps: int = 2) -> Effect
         appended for it only (a loaded run's payload).
       plan: :func:`effect_plan` of ``robot.effects`` (default: computed).
     """
-    from ..diagnose.candidates import Candidate, effect_current
-    from ..diagnose.compare import context, noise_floor
-    from ..diagnose.refit import fit_fixed
     effects = list(robot.effects)
     plan = effect_plan(effects) if plan is None else plan
     extras = extras or [()] * len(datas)

@@ -26,6 +26,8 @@ import numpy as np
 
 from .kinematics import dh_transform
 from .robot import Robot, RobotDescriptionError
+from .dynamics import inertia_to_params, params_to_inertia
+from .registry import effective_armature, effective_gravity, link_params_extra
 
 LINK_RADIUS = (0.06, 0.06, 0.05, 0.045, 0.045, 0.04)   #: capsule radius per link [m]
 _LINK_RADIUS = LINK_RADIUS
@@ -51,8 +53,6 @@ def _rigid_folded(robot: Robot):
       RobotDescriptionError: a payload effect that is no physical rigid body (mass <= 0 with
         other parameters set, or an inertia that is not positive definite once merged into link n).
     """
-    from .dynamics import inertia_to_params, params_to_inertia
-    from .registry import effective_armature, effective_gravity, link_params_extra
     g = np.asarray(effective_gravity(robot), float)
     arm = np.asarray(effective_armature(robot), float)
     mass = np.asarray(robot.mass, float).copy()

@@ -25,6 +25,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from .registry import REGISTRY, Effect
 
 
 class RobotDescriptionError(ValueError):
@@ -231,7 +232,6 @@ def validate(robot: Robot, n_joints: int | None = None) -> Robot:
 
 
 def _validate_effects(robot: Robot, n: int) -> None:
-    from .registry import REGISTRY, Effect           # the registry imports nothing of the model
     effects = robot.effects
     if not isinstance(effects, tuple):
         raise RobotDescriptionError(f"robot.effects must be a tuple of urhrc.Effect, got {type(effects).__name__}")

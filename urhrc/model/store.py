@@ -17,6 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from .robot import Friction, Payload, Robot, RobotDescriptionError, validate
+from .catalog import ur10, ur10e
+from .effects import REGISTRY, make
+from ..io.documents import sha256
+from ..io.documents import write_model_document
+from ..io.documents import jsonable
+from ..io.documents import DocumentError, read_model_document
+from .effects import REGISTRY
 
 __all__ = ["save_model", "load_model", "load_provenance", "resolve_model", "robot_to_dict", "robot_from_dict",
            "effects_to_list", "effects_from_list", "model_hash", "UNITS", "NAMES"]
@@ -35,7 +42,6 @@ UNITS = {"dh": "[a m, alpha rad, d m, theta_offset rad]", "mass": "kg", "com": "
 
 
 def _catalog():
-    from .catalog import ur10, ur10e
     return {"ur10": ur10, "ur10e": ur10e}
 
 
@@ -55,7 +61,6 @@ def effects_to_list(effects) -> list:
 
 def effects_from_list(items, where: str = "effects") -> tuple:
     """Inverse of :func:`effects_to_list`."""
-    from .effects import REGISTRY, make
     out = []
     if not isinstance(items, list):
         raise RobotDescriptionError(f"{where} must be a list, got {type(items).__name__}")
@@ -103,7 +108,6 @@ def robot_from_dict(d: dict) -> Robot:
 
 def model_hash(robot: Robot) -> str:
     """sha256 of the model's canonical description (rigid body and effects)."""
-    from ..io.documents import sha256
     return sha256(robot_to_dict(robot))
 
 
@@ -115,13 +119,10 @@ def save_model(robot: Robot, path, provenance: dict | None = None) -> Path:
       path: a folder (``robot.json`` is written inside; the folder is created) or a ``.json`` file.
       provenance: JSON-able information stored beside it (how it was made; not hashed).
     """
-    from ..io.documents import write_model_document
-    from ..io.documents import jsonable
     return write_model_document(path, robot_to_dict(robot), UNITS, jsonable(provenance or {}))
 
 
 def _read(path, check_hash):
-    from ..io.documents import DocumentError, read_model_document
     try:
         return read_model_document(path, check_hash)
     except DocumentError as exc:
@@ -176,7 +177,6 @@ def effect_from_spec(spec: str, fixed_only: bool = False):
     Raises:
       ValueError with one line naming the bad part and the accepted form.
     """
-    from .effects import REGISTRY
     form = "KIND[:joint=J][,NAME=VALUE...], e.g. stribeck:joint=3 or spring:joint=1,k=5,q0=0.3"
     import re
     m = re.match(r"\s*([^:,\s]*)\s*[:,]?(.*)$", str(spec))

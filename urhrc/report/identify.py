@@ -11,6 +11,9 @@ import numpy as np
 from ..io.documents import jsonable as _j
 from ..model import gravity_paper as gp
 from ._mpl import pyplot as _plt
+from ..identify.friction import friction_model
+from ..identify.filtering import prepare
+from ..identify.paper import predict_currents, static_poses
 
 __all__ = ["table1", "table1_markdown", "figure_static", "figure_currents", "figure_friction",
            "write_report", "summary", "write_identify_report", "regime_table"]
@@ -71,7 +74,6 @@ def figure_currents(path, t, measured, curves: dict, title):
 
 def figure_friction(path, data, theta):
     """Friction data (residual currents vs velocity) and fitted eq. (23) per joint (cf. Fig. 8)."""
-    from ..identify.friction import friction_model
     plt = _plt()
     fig, ax = plt.subplots(3, 2, figsize=(10, 8))
     for j in range(6):
@@ -122,8 +124,6 @@ def write_report(out_dir, result, validation_sets: dict | None = None, title="Id
     Returns:
       the summary dict.
     """
-    from ..identify.filtering import prepare
-    from ..identify.paper import predict_currents, static_poses
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = table1(result.nominal, result.gravity)

@@ -17,6 +17,9 @@ import numpy as np
 from ..model.catalog import PAPER_DRIVE_GAINS, ur10
 from ..model.effects import Effect
 from ..model.robot import Friction, Payload, Robot, validate
+from ..model.catalog import ur10e
+from ..model.effects import make
+from .ur10e_real_table import UR10E_REAL
 
 
 @jax.tree_util.register_dataclass
@@ -193,9 +196,6 @@ def ur10e_real_truth(seed: int = 0, spread: float = 1.0, noise: float = 1.0, tab
     Returns:
       :class:`Truth` whose ``robot`` (named ``ur10e``) carries the memory-friction effects.
     """
-    from ..model.catalog import ur10e
-    from ..model.effects import make
-    from .ur10e_real_table import UR10E_REAL
     tab = UR10E_REAL if table is None else table
     if not (np.isfinite(spread) and spread >= 0):
         raise ValueError(f"ur10e_real_truth: spread must be >= 0, got {spread!r}")
