@@ -40,6 +40,18 @@ from typing import Any
 import numpy as np
 
 from ..hrc.detection import DETECTION_GAINS, detection_params_from_gains  # noqa: F401 (re-exported)
+from ..runtime.export import GAINS_SCHEMA
+from ..runtime.export import resolve_gains, resolve_robot
+from ..hrc import Measurement
+from ..hrc.detection import detection_update, safe_norm, thresholds
+from ..hrc.residual import model_torques, residual_beta, residual_recursion
+from ..hrc.step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
+from ..model import effects as fx
+from ..model.small import mv
+from ..runtime.export import build_hrc_step
+from ..hrc.detection import thresholds
+from ..model.kinematics import flange_pose
+from ..model.store import model_hash
 
 
 class DetectInputError(ValueError):
@@ -53,7 +65,6 @@ def split_gains(gains: dict | None) -> tuple[dict, dict]:
     gains schema does not hold (none since the schema took them all in); anything else goes to
     ``resolve_gains`` (which refuses unknown keys).
     """
-    from ..runtime.export import GAINS_SCHEMA
     g = dict(gains or {})
     extra = {k: g.pop(k) for k in list(g) if k in DETECTION_GAINS and k not in GAINS_SCHEMA}
     return g, extra
@@ -61,7 +72,6 @@ def split_gains(gains: dict | None) -> tuple[dict, dict]:
 
 def resolve(robot, gains) -> tuple[Any, dict, dict]:
     """``(Robot, resolved schema gains, detector extras)`` from what the CLI was given."""
-    from ..runtime.export import resolve_gains, resolve_robot
     robot = resolve_robot(robot)
     if isinstance(gains, (str, bytes)) or hasattr(gains, "__fspath__"):
         raise TypeError("resolve: pass the gains as a dict (the CLI reads the file)")
@@ -113,13 +123,6 @@ def replay_function(robot, gains: dict, rate: float, extra: dict | None = None):
     import jax
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
-    from ..hrc import Measurement
-    from ..hrc.detection import detection_update, safe_norm, thresholds
-    from ..hrc.residual import model_torques, residual_beta, residual_recursion
-    from ..hrc.step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
-    from ..model import effects as fx
-    from ..model.small import mv
-    from ..runtime.export import build_hrc_step
     step, robot_m = build_hrc_step(robot, gains, rate)
     n = robot.n
     params0 = step_params(step, gains, extra or {}, n)
@@ -206,10 +209,6 @@ def replay_function_step(robot, gains: dict, rate: float, extra: dict | None = N
     signature and outputs as :func:`replay_function`."""
     import jax
     import jax.numpy as jnp
-    from ..hrc import Measurement
-    from ..hrc.detection import thresholds
-    from ..model.kinematics import flange_pose
-    from ..runtime.export import build_hrc_step
     step, robot_m = build_hrc_step(robot, gains, rate)
     n = robot.n
     params0 = step_params(step, gains, extra or {}, n)
@@ -296,7 +295,6 @@ _COMPILED: dict = {}
 
 def _structure_key(robot, gains: dict, rate: float):
     """What the compiled scan depends on beyond the (traced) parameters."""
-    from ..model.store import model_hash
     g = {k: gains[k] for k in ("method", "max_age", "max_gap", "tool_mass", "tool_com", "p_d")}
     return (model_hash(robot), float(rate), json.dumps(g, sort_keys=True), gains["ft_bias"] is None)
 
@@ -316,7 +314,6 @@ def compiled(robot, gains: dict, rate: float):
 
 def params_for(robot, gains: dict, rate: float, extra: dict | None = None):
     """The :class:`~urhrc.hrc.step.HRCParams` of ``gains`` (+ detector ``extra``) for :func:`compiled`."""
-    from ..runtime.export import build_hrc_step
     step, _ = build_hrc_step(robot, gains, rate)
     return step_params(step, gains, extra or {}, robot.n)
 

@@ -12,6 +12,7 @@ friction band, reached with a time constant). The truth is returned as an event
 from __future__ import annotations
 
 import numpy as np
+from ..model.kinematics import point_jacobian
 
 
 def push_profile(t, t0, rise, hold, fall):
@@ -30,7 +31,6 @@ def push_profile(t, t0, rise, hold, fall):
 def contact_torque(robot, q, link: int, point, force):
     """``tau_c = J_c^T F`` (n,) [N m] of a force (3,) [N] at ``point`` (3,) in DH frame ``link`` (eq. (2))."""
     import jax.numpy as jnp
-    from ..model.kinematics import point_jacobian
     J = point_jacobian(robot, jnp.asarray(q, float), int(link), jnp.asarray(point, float))
     return np.asarray(J[:3].T @ jnp.asarray(force, float))
 

@@ -24,6 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from ..hrc.types import Measurement
+from .simbackend import SimBackend
+from .simbackend import np_sensor_rotation
+from .. import io as uio
+from .safety import INIT
 
 
 def _meas(t, q, qd, cur, w, valid=True):
@@ -312,7 +316,6 @@ class RTDEBackend:
                               f"watchdog stops it; {_check_hint(self.host)}")
 
     def _R_sensor(self, q):
-        from .simbackend import np_sensor_rotation
         return np_sensor_rotation(self.robot, q)
 
     def _wrench(self, q):
@@ -453,8 +456,6 @@ class ReplayBackend:
     rate_tol = 0.02        #: relative tolerance between the step's and the recording's rate
 
     def __init__(self, path_or_dataset, rate: float | None = None):
-        from .. import io as uio
-        from .safety import INIT
         ds = path_or_dataset if isinstance(path_or_dataset, uio.Dataset) else uio.load(path_or_dataset)
         self.ds = ds
         self.N = ds.n_samples
@@ -521,7 +522,6 @@ class ReplayBackend:
 def make_backend(spec: str | None, rate: float, **kw):
     """``None``/``"sim"`` -> SimBackend; ``"ur_rtde://HOST"`` -> RTDEBackend; ``"replay://PATH"``
     or an existing file path -> ReplayBackend."""
-    from .simbackend import SimBackend
     if spec is None or spec == "sim" or spec.startswith("sim://"):
         return SimBackend(rate=rate, **{k: v for k, v in kw.items() if k in ("duration", "realtime", "seed", "noise")})
     if spec.startswith("ur_rtde://"):

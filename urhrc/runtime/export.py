@@ -52,6 +52,17 @@ RATES = (125.0, 500.0)
 
 #: the gains file's schema (one for every command): key -> (default, kind, meaning)
 from ..io.gains import SCHEMA as GAINS_SCHEMA  # noqa: E402
+from ..io.documents import DocumentError
+from ..io.gains import resolve
+from ..model.store import resolve_model
+from ..hrc import admittance, contact_detector, ft_calibration, hrc_step, residual_observer
+from ..hrc.detection import DETECTION_GAINS
+from ..hrc import Measurement
+from ..model.kinematics import flange_pose
+from ..io.documents import canonical
+from ..model.store import robot_to_dict
+from ..model.robot import Robot
+from ..model.store import robot_from_dict
 
 MEAS_FIELDS = (("t", 1), ("q", "n"), ("qd", "n"), ("current", "n"), ("wrench", 6), ("wrench_valid", 1),
                ("now", 1))
@@ -84,8 +95,6 @@ def resolve_gains(gains: dict | str | Path | None = None, n: int = 6) -> dict:
     Raises:
       StepFileError naming the field (or the missing file) and the fix.
     """
-    from ..io.documents import DocumentError
-    from ..io.gains import resolve
     try:
         return resolve(gains, n)
     except DocumentError as exc:
@@ -95,14 +104,12 @@ def resolve_gains(gains: dict | str | Path | None = None, n: int = 6) -> dict:
 def resolve_robot(robot):
     """A :class:`urhrc.Robot` from a Robot, a name (``ur10``, ``ur10e``) or a model folder
     (:func:`urhrc.model.store.resolve_model`)."""
-    from ..model.store import resolve_model
     return resolve_model(robot)
 
 
 # ---------------------------------------------------------------------------- build
 def build_hrc_step(robot, gains: dict, rate: float):
     """The :class:`urhrc.hrc.HRCStep` described by ``robot``, resolved ``gains`` and ``rate`` [Hz]."""
-    from ..hrc import admittance, contact_detector, ft_calibration, hrc_step, residual_observer
     n = robot.n
     dt = 1.0 / float(rate)
     robot_m = robot
@@ -111,7 +118,6 @@ def build_hrc_step(robot, gains: dict, rate: float):
     obs = residual_observer(gain=np.asarray(gains["G"]), method=gains["method"], n=n, dt=dt)
     ctrl = admittance(kp=np.asarray(gains["kp"]), kr=np.asarray(gains["kr"]), r_th=gains["r_th"],
                       p_d=np.zeros(3) if gains["p_d"] is None else np.asarray(gains["p_d"]), n=n)
-    from ..hrc.detection import DETECTION_GAINS
     extra = {k: (np.asarray(gains[k]) if isinstance(gains[k], list) else gains[k])
              for k in DETECTION_GAINS if k in gains}
     det = contact_detector(th=np.asarray(gains["th_on"]), n=n, th_off=gains["th_off"],
@@ -127,8 +133,6 @@ def flat_functions(robot, gains: dict, rate: float, dtype="float64"):
     import jax
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
-    from ..hrc import Measurement
-    from ..model.kinematics import flange_pose
     step, robot_m = build_hrc_step(robot, gains, rate)
     n = robot.n
     dt_ = jnp.dtype(dtype)
@@ -172,7 +176,6 @@ def _versions():
 
 
 def _canonical(d) -> bytes:
-    from ..io.documents import canonical
     return canonical(d)
 
 
@@ -271,7 +274,6 @@ def export_step(robot=None, gains=None, rate: float = 500.0, dtype: str = "float
     """
     import jax
     from jax import export as jexport
-    from ..model.store import robot_to_dict
     robot = resolve_robot(robot)
     rate = float(rate)
     if not np.isfinite(rate) or rate <= 0:
@@ -335,8 +337,6 @@ def save_step(step: CompiledStep, path) -> Path:
 
 def robot_mismatch(robot, header) -> str | None:
     """None if ``robot`` (Robot / name / path) matches the header, else a reason."""
-    from ..model.store import robot_to_dict
-    from ..model.robot import Robot
     if isinstance(robot, str) and robot.lower() in ("ur10", "ur10e") and not Path(robot).exists():
         if robot.lower() != str(header["robot_name"]).lower():
             return f"the step is for robot '{header['robot_name']}', not '{robot}'"
@@ -362,7 +362,6 @@ def load_step(path, robot=None, rate: float | None = None, strict_versions: bool
       StepFileError: corrupt or changed file (hash), wrong format/version/dtype, other robot or rate.
     """
     from jax import export as jexport
-    from ..model.store import robot_from_dict
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no step file '{path}'; fix: write one with `urhrc export --out {path}`")
