@@ -81,7 +81,7 @@ def _detector_extras(a) -> dict:
     if not a.detector_gains:
         return {}
     import json
-    from urhrc.hrc.detection import DETECTION_GAINS
+    from urhrc.hrc.gains import DETECTION_GAINS
     try:
         with open(a.detector_gains) as f:
             g = json.load(f)
