@@ -107,12 +107,12 @@ def test_sim_backend_is_the_library_plant():
     assert len(got) == 2 + round(0.1 * RATE) - 1 and float(got[0].t) == 0.0
 
     plant = Plant(truth=paper_truth())       # the library's plant, stepped by hand
-    c = CSim(plant, 1.0 / RATE, 1, PlantDriver.tare_seed(seed))
-    c.reset(be.q0)                                                                       # the tare, at rest
-    tare = np.mean([c.step(np.zeros(6))[0].wrench for _ in range(n_tare)], axis=0)
-    c = CSim(plant, 1.0 / RATE, 1, seed)
-    m0 = c.reset(be.q0)[0]                                                               # the session, t = 0
-    want = [jax.tree_util.tree_map(lambda x: np.asarray(x)[0], m0), c.step(np.zeros(6))[0]]
+    sim_c = CSim(plant, 1.0 / RATE, 1, PlantDriver.tare_seed(seed))
+    sim_c.reset(be.q0)                                                                       # the tare, at rest
+    tare = np.mean([sim_c.step(np.zeros(6))[0].wrench for _ in range(n_tare)], axis=0)
+    sim_c = CSim(plant, 1.0 / RATE, 1, seed)
+    m0 = sim_c.reset(be.q0)[0]                                                               # the session, t = 0
+    want = [jax.tree_util.tree_map(lambda x: np.asarray(x)[0], m0), sim_c.step(np.zeros(6))[0]]
     while len(want) < len(got):
         kw = {}
         for c in Script().contacts(float(want[-1].t)):
@@ -120,7 +120,7 @@ def test_sim_backend_is_the_library_plant():
                 kw.update(ee_wrench=np.r_[c.force, c.moment], ee_point=c.point)
             else:
                 kw.update(ext_force=(c.link, c.point, c.force))
-        want.append(c.step(cmd(len(want)), **kw)[0])
+        want.append(sim_c.step(cmd(len(want)), **kw)[0])
     assert len(kw) == 3                      # the loads were on at the end
     for k, (a, b) in enumerate(zip(got, want)):
         for f in a._fields:
