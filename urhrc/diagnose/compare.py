@@ -11,8 +11,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy import signal
 
-from ..identify.filtering import differentiate, lowpass
+from ..io.signals import differentiate, lowpass
 from ..model.effects import EffectInput
 from ..model.evaluate import gravity_jacobian_batch, model_currents, payload_regressor, rigid_torque
 

@@ -15,7 +15,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from ..identify.filtering import differentiate
+from ..io.signals import differentiate
 from ..model import dynamics as dyn
 from ..model.effects import PAYLOAD_PARAMS, make
 from ..model.evaluate import model_currents, rigid_torque

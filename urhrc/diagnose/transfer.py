@@ -55,6 +55,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from ..model.dynamics import eq23
+from .compare import link_regressor
 
 from ..model.evaluate import link_regressor
 
@@ -235,7 +237,6 @@ def refit_bases(ctx, J):
     ``alpha``, ``nu``), as columns ``(N, |J|, 60 + 4 |J|)`` [A] of one grid point. (A drive-gain
     scale is in their span: it scales the rigid-body torque, linear in the link parameters, and
     the friction.)"""
-    from ..model.dynamics import eq23
     key = ("refit", tuple(J))
     if key in ctx._cache:
         return ctx._cache[key]

@@ -12,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy import signal
 
+from ..io import signals
 from .errors import IdentificationError
 
 __all__ = ["FilterSpec", "lowpass", "differentiate", "derivatives", "prepare", "Prepared"]
@@ -52,26 +52,22 @@ def _check_rate(fs, cutoff):
 
 
 def lowpass(x, fs: float, cutoff: float = 1.0, order: int = 4, axis: int = 0):
-    """Zero-phase Butterworth low-pass of ``x`` along ``axis`` (``filtfilt``).
+    """Zero-phase Butterworth low-pass of ``x`` along ``axis`` (:func:`urhrc.io.signals.lowpass`;
+    its errors raised as :class:`IdentificationError`).
 
     Args:
       x: samples (N, ...); fs: sampling rate [Hz]; cutoff [Hz]; order: filter order.
     Returns:
       filtered array, same shape.
     """
-    x = np.asarray(x, float)
     _check_rate(fs, cutoff)
-    b, a = signal.butter(order, cutoff / (0.5 * fs))
-    padlen = 3 * max(len(a), len(b))
-    if x.shape[axis] <= padlen:
-        raise IdentificationError(f"only {x.shape[axis]} samples: too few to filter (need > {padlen}); "
-                                  "fix: record longer experiments")
-    return signal.filtfilt(b, a, x, axis=axis, method="gust")
+    try:
+        return signals.lowpass(x, fs, cutoff, order, axis)
+    except signals.SignalError as exc:
+        raise IdentificationError(str(exc)) from None
 
 
-def differentiate(x, t):
-    """Second-order central differences of ``x`` (N, ...) w.r.t. ``t`` (N,) (one-sided at ends)."""
-    return np.gradient(np.asarray(x, float), np.asarray(t, float), axis=0, edge_order=2)
+differentiate = signals.differentiate
 
 
 def derivatives(t, q, spec: FilterSpec = FilterSpec()):

@@ -337,7 +337,7 @@ def save_step(step: CompiledStep, path) -> Path:
     return path
 
 
-def _robot_matches(robot, header) -> str | None:
+def robot_mismatch(robot, header) -> str | None:
     """None if ``robot`` (Robot / name / path) matches the header, else a reason."""
     from ..model.robot import Robot
     if isinstance(robot, str) and robot.lower() in ("ur10", "ur10e") and not Path(robot).exists():
@@ -402,7 +402,7 @@ def load_step(path, robot=None, rate: float | None = None, strict_versions: bool
                             f"fix: `urhrc export --rate {float(rate):g}` (the acceleration and position "
                             "limits and the residual depend on the period)")
     if robot is not None:
-        why = _robot_matches(robot, header)
+        why = robot_mismatch(robot, header)
         if why:
             raise StepFileError(f"'{path}': {why}; fix: export the step for this robot")
     _check_x64(header["dtype"])

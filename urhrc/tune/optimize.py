@@ -22,44 +22,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._progress import Bar
 from . import objective as ob
-from .gains import from_params, paper_gains, to_params, validate_gains
+from .gains import from_params, paper_gains, params_from_theta, to_params, validate_gains  # noqa: F401
 
 #: tuned fields and their (low, high) bounds
 BOUNDS = {"G": (0.5, 200.0), "kr": (0.01, 2.0), "th_on": (0.2, 60.0), "norm_on": (1.0, 60.0), "r_th": (1.0, 60.0)}
 TUNED = tuple(BOUNDS)
 
 
-class Progress:
-    """A small stderr progress bar (tqdm-free): ``with Progress(n, "tune") as p: p.update(1, loss=...)``."""
-
-    def __init__(self, total: int, desc: str = "", stream=None, enabled: bool = True, width: int = 28):
-        self.total, self.desc, self.n, self.width = int(total), desc, 0, width
-        self.stream = sys.stderr if stream is None else stream
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self.post = ""
-
-    def update(self, k: int = 1, **post):
-        self.n += k
-        if post:
-            self.post = " ".join(f"{a}={b:.4g}" if isinstance(b, float) else f"{a}={b}" for a, b in post.items())
-        if not self.enabled:
-            return
-        frac = self.n / max(self.total, 1)
-        el = time.perf_counter() - self.t0
-        eta = el / max(frac, 1e-9) - el if self.n else 0.0
-        bar = "#" * int(frac * self.width)
-        self.stream.write(f"\r{self.desc} [{bar:<{self.width}}] {self.n}/{self.total} {el:6.1f}s eta {eta:6.1f}s {self.post}  ")
-        self.stream.flush()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+#: the tuner's progress bar (urhrc._progress.Bar: tqdm on a terminal, a line every 2 s on a pipe)
+Progress = Bar
 
 
 def theta_from_gains(gains: dict) -> dict:
@@ -70,19 +43,6 @@ def theta_from_gains(gains: dict) -> dict:
 
 def clip_theta(theta: dict) -> dict:
     return {k: jnp.clip(v, np.log(BOUNDS[k][0]), np.log(BOUNDS[k][1])) for k, v in theta.items()}
-
-
-def params_from_theta(prob, theta: dict, base: dict):
-    """HRCParams with the tuned fields from ``theta`` (differentiable); release thresholds keep
-    the base file's ratio to the on thresholds."""
-    p = to_params(base, prob.step.params)
-    e = {k: jnp.exp(v) for k, v in theta.items()}
-    d, a = p.detection, p.admittance
-    rat = jnp.asarray(d.th_off) / jnp.asarray(d.th_on)
-    nrat = jnp.asarray(d.norm_off) / jnp.asarray(d.norm_on)
-    det = d._replace(th_on=e["th_on"], th_off=rat * e["th_on"], norm_on=e["norm_on"], norm_off=nrat * e["norm_on"])
-    adm = a._replace(kr=e["kr"], r_th=e["r_th"])
-    return p._replace(residual=p.residual._replace(gain=e["G"]), detection=det, admittance=adm)
 
 
 def gains_from_theta(prob, theta: dict, base: dict, **meta) -> dict:

@@ -153,7 +153,7 @@ def real_terms(prob, base: dict, real: RealData):
     ([miss, false, iso, push, still], each sum over its weight total; the same theta -> gains map
     as the simulated replay)."""
     from .objective import term_sums
-    from .optimize import params_from_theta
+    from .gains import params_from_theta
     shim = types.SimpleNamespace(step=real.step)
 
     def terms(theta, data):
