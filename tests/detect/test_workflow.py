@@ -7,7 +7,7 @@ import numpy as np
 
 from urhrc import io
 from urhrc.detect import DetectResult, core, detect_recordings
-from urhrc.detect.synthetic import plant_push
+from urhrc.sim.recordings import plant_push
 
 from detect_harness import MODEL, RATE, _gains_file, at_rest, real_model
 

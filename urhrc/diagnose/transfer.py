@@ -56,7 +56,7 @@ import dataclasses
 
 import numpy as np
 from ..model.dynamics import eq23
-from .compare import link_regressor
+from ..model.evaluate import link_regressor
 
 from ..model.evaluate import link_regressor
 
