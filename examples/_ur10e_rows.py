@@ -12,7 +12,7 @@ from urhrc import io
 from urhrc.detect import core
 from urhrc.hrc import scoring as score
 from urhrc.tune import gate
-from urhrc.detect.synthetic import plant_push
+from urhrc.sim.recordings import plant_push
 from urhrc.io.gains import load as load_gains
 from urhrc.model.catalog import ur10e
 from urhrc.model.store import resolve_model
@@ -92,7 +92,7 @@ def false_alarm(rows, results, events):
 
 
 def planted(rows, events):
-    """The real rows with their pushes planted by :func:`urhrc.detect.synthetic.plant_push`, with
+    """The real rows with their pushes planted by :func:`urhrc.sim.recordings.plant_push`, with
     the after-release physics ``urhrc tune --real`` gives them."""
     robot = resolve_model(MODEL)
     out = []

@@ -5,7 +5,7 @@
 Rows: the contact-free recordings of ``data/regress/recordings.json`` (p1-p7, the six jointwise runs,
 the 15-harmonic run; their last ``--last`` s; never ``collision/push_pose_1.csv``). Real: the
 recordings with 3 pushes planted into each validation pose exactly as ``urhrc tune --real`` does
-(:func:`urhrc.detect.synthetic.plant_push` with its after-release physics; the same random stream).
+(:func:`urhrc.sim.recordings.plant_push` with its after-release physics; the same random stream).
 Simulation: the plant ``ur10e_real_truth`` tracks each recorded trajectory (MuJoCo C, 2 ms physics,
 100 Hz) and the same pushes act on it as forces at the same point of the same link; columns for the
 truth as ``urhrc tune --plant ur10e-real`` uses it (``matched=False``) and with the fitted

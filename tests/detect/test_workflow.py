@@ -1,7 +1,7 @@
 """``urhrc.detect.detect_recordings``: the job of ``urhrc detect`` on Datasets in memory, no files.
 
 Reference: a push planted on link 3 at t = 5 s into a model-made recording at rest
-(:func:`urhrc.detect.synthetic.plant_push`, known onset, link and end).
+(:func:`urhrc.sim.recordings.plant_push`, known onset, link and end).
 """
 import numpy as np
 

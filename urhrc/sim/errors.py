@@ -20,7 +20,7 @@ Per joint ``j`` and physics step ``h`` (``v = max_j |qd_j|``, the arm is *moving
    feedback torque) has exceeded ``release_on`` and falls back below ``release_on / 2``, the joint's target
    is drawn again, uniform within ``+-release_offset band``, reached with ``release_tau``, and a
    spring-back of ``-u rebound_max`` times the peak load (``u`` uniform in [0, 1]) decays with
-   ``rebound_tau`` (the procedure of :func:`urhrc.detect.synthetic.plant_push`);
+   ``rebound_tau`` (the procedure of :func:`urhrc.sim.recordings.plant_push`);
 3. **speed-dependent error and wander**: an Ornstein-Uhlenbeck torque ``x`` with standard
    deviation ``move_std0 + move_std1 |qd_j|`` and correlation time ``move_tau`` in motion,
    ``sqrt(rest_std^2 + (settle_std^2 - rest_std^2) exp(-age / settle_time))`` and ``rest_tau``

@@ -37,7 +37,7 @@ def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
     rest), drawn from ``rng`` in the same order, with everything :func:`replay` needs: ``t_start``,
     ``t_end``, ``link``, ``point`` (3,) (DH frame ``link``), ``force`` (3,) (base axes, [N]),
     ``rise``, ``hold``, ``fall`` and the planted after-effects' arguments (``kw``, for
-    :func:`urhrc.detect.synthetic.plant_push`, to plant them into the real rows)."""
+    :func:`urhrc.sim.recordings.plant_push`, to plant them into the real rows)."""
     t = np.asarray(arrays["t"])
     T = t[-1] - t[0]
     K = np.asarray(robot.drive_gain)
@@ -268,7 +268,7 @@ def fit(real: dict, base: dict, lag: float = LAG, release: dict | None = None) -
     * ``hold_std``: the spread of the held levels, ``hold_tau`` = ``rest_tau``.
 
     ``release`` (the release's parameters) is not fitted: contact-free recordings hold no push.
-    Default: the ranges :func:`urhrc.detect.synthetic.plant_push` plants in ``urhrc tune --real``
+    Default: the ranges :func:`urhrc.sim.recordings.plant_push` plants in ``urhrc tune --real``
     (offset up to +-0.25 band with 0.2-1.5 s, spring-back 0-30 % with 0.08-0.3 s: the midpoints
     of the time constants), ``release_on`` 2 N m.
     """
