@@ -1,6 +1,7 @@
 """``urhrc simulate``: recordings of the simulated UR, with effects planted in its truth.
 
     urhrc simulate excitation --out rec/excitation.csv --effect spring:joint=1,k=4,q0=0.3
+    urhrc simulate excitation --center 0.8 -1 -1 -1 0.9 1 --seed 2 --out rec/other_poses.csv
     urhrc simulate static_poses --n-poses 200 --out rec/poses.csv
     urhrc simulate static_poses --n-poses 200 --payload 4.0 --out rec/poses_4kg.csv
     urhrc simulate friction --joint 3 --out rec/joint_3.csv
@@ -36,6 +37,8 @@ def build_parser():
     p.add_argument("--payload", type=positive(float, zero=True), default=0.0, help="payload on the flange [kg]")
     p.add_argument("--payload-com", type=float, nargs=3, default=(0.0, 0.0, 0.05), metavar=("X", "Y", "Z"),
                    help="its centre of mass, flange frame [m]")
+    p.add_argument("--center", type=float, nargs=6, metavar="Q",
+                   help="excitation: the pose [rad] it moves around (default the paper's home pose)")
     p.add_argument("--n-poses", type=positive(int), help="static_poses: how many poses")
     p.add_argument("--joint", type=int, help="friction: which joint moves (1..6)")
     p.add_argument("--push", help="hold: T0:HOLD:LINK:FORCE, a push of FORCE [N] on LINK (2..6) at T0 for HOLD [s]")
@@ -53,6 +56,10 @@ def _options(a):
         if a.experiment in ("hold", "friction"):
             raise ValueError(f"--payload: {a.experiment} runs without a payload")
         o["payload"], o["payload_com"] = a.payload, tuple(a.payload_com)
+    if a.center is not None:
+        if a.experiment != "excitation":
+            raise ValueError("--center is for excitation")
+        o["center"] = tuple(a.center)
     if a.n_poses is not None:
         if a.experiment != "static_poses":
             raise ValueError("--n-poses is for static_poses")
@@ -105,9 +112,13 @@ def main_simulate(argv=None) -> int:
     t0 = time.time()
     from .._progress import Reporter
     rep = Reporter("urhrc simulate", quiet=a.quiet)
-    with rep, rep.stage(f"simulating {a.experiment} on the MuJoCo plant "
-                        f"({', '.join(e.describe() for e in effects) or 'no extra effects'}; the first run compiles)"):
-        ds = experiment(a.experiment, plant, **opts)
+    try:
+        with rep, rep.stage(f"simulating {a.experiment} on the MuJoCo plant "
+                            f"({', '.join(e.describe() for e in effects) or 'no extra effects'}; the first run compiles)"):
+            ds = experiment(a.experiment, plant, **opts)
+    except ValueError as exc:           # an option the experiment refuses (a centre outside the workspace)
+        print(f"urhrc simulate: error: {exc}", file=sys.stderr)
+        return 2
     meta = dict(ds.meta, planted=[e.describe() for e in effects], truth="paper_truth", nominal=str(nominal.name))
     ds = io.Dataset(t=ds.t, q=ds.q, qd=ds.qd, current=ds.current, wrench=ds.wrench, qdd=ds.qdd, labels=ds.labels,
                     robot=ds.robot, meta=meta)

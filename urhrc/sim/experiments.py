@@ -14,8 +14,9 @@
 * ``"sinusoid"``: the paper's validation trajectory ``q_j = -pi/2 + pi/4 sin(pi t/20)``
   (j = 2, 4), ``pi/4 sin(pi t/20)`` (j = 1, 3, 5, 6).
 * ``"excitation"``: every joint on a sum of three harmonics of ``f0`` with random amplitudes
-  (at most ``amp`` [rad] in all) and phases around the paper's home pose: a recording for the
-  full identification and for diagnosis.
+  (at most ``amp`` [rad] in all) and phases around ``center`` (default the paper's home pose;
+  another centre gives a recording in other poses): a recording for the full identification
+  and for diagnosis.
 * ``"hold"``: the arm held at rest in ``pose`` (default the paper's home pose) for ``duration``;
   ``push=(t0, hold, link, force)`` adds a push of ``force`` [N] on link ``link`` (2..6) from
   ``t0`` [s] for ``hold`` [s] (0.2 s ramps): a recording at rest, with or without contact.
@@ -158,9 +159,15 @@ def _sinusoid(plant, *, payload=0.0, payload_com=(0.0, 0.0, 0.05), duration=40.0
 
 
 def _excitation(plant, *, payload=0.0, payload_com=(0.0, 0.0, 0.05), duration=30.0, rate=125.0, dt=0.002,
-                f0=0.1, amp=0.6, seed=0, backend="mujoco"):
+                f0=0.1, amp=0.6, center=None, seed=0, backend="mujoco"):
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"experiment excitation: duration must be > 0 [s], got {duration!r}")
+    c = np.asarray(PAPER_SINE_OFFSET if center is None else center, float)
+    if c.shape != (6,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"experiment excitation: center must be 6 joint angles [rad], got {center!r}")
+    if np.any(c - amp < _LO) or np.any(c + amp > _HI):
+        raise ValueError(f"experiment excitation: center +- amp leaves the workspace {_LO.round(2).tolist()} .. "
+                         f"{_HI.round(2).tolist()} rad; fix: a center nearer the middle or a smaller amp")
     if not np.isfinite(amp) or not 0 < amp <= 1.5:
         raise ValueError(f"experiment excitation: amp must be in (0, 1.5] [rad], got {amp!r}")
     if not np.isfinite(f0) or not 0 < f0 <= 2:
@@ -171,13 +178,12 @@ def _excitation(plant, *, payload=0.0, payload_com=(0.0, 0.0, 0.05), duration=30
     a = rng.uniform(0.3, 1.0, (6, 3))
     a = amp * a / a.sum(1, keepdims=True)                 # |q - c| <= amp on every joint
     ph = rng.uniform(0, 2 * np.pi, (6, 3))
-    c = np.asarray(PAPER_SINE_OFFSET, float)
     comps = [(j, k, a[j, k] / (k + 1), 2 * np.pi * f0 * (k + 1), ph[j, k]) for j in range(6) for k in range(3)]
     scen = _sines(quiet(c[None], duration, seed=seed), comps, c - np.sum([a[:, k] / (k + 1) * np.sin(ph[:, k])
                                                                           for k in range(3)], 0))
     tr = rollout(p, scen, None, dt, decimation=dec, backend=backend)
     return _to_dataset(tr, p, _meta("excitation", p, payload, payload_com, rate, dt, duration=float(duration),
-                                    f0=float(f0), amp=float(amp), seed=int(seed)))
+                                    f0=float(f0), amp=float(amp), center=c.tolist(), seed=int(seed)))
 
 
 def _hold(plant, *, pose=None, duration=10.0, rate=125.0, dt=0.002, push=None, seed=0, backend="mujoco"):
