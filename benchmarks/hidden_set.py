@@ -1,5 +1,5 @@
-"""A hidden-effect set for ``urhrc diagnose``, made with the one plant of ``urhrc.sim``, and its
-confusion matrix (issue 25; the figures are in docs/diagnosis.md).
+"""The hidden-effect set of :mod:`urhrc.diagnose.hidden_set`, cached, and the confusion matrix of
+``urhrc diagnose`` on it (issue 25; the figures are in docs/diagnosis.md).
 
 The simulated robot is ``paper_truth(ur10(), seed=0)`` on :class:`urhrc.sim.Plant` (MuJoCo C,
 the UR-like servo and sensors of ``urhrc simulate``). Every case plants one or two effects of
@@ -8,9 +8,9 @@ on several joints, and records three excitation runs of 20 s at 100 Hz
 (``urhrc.sim.experiments.experiment("excitation", ...)``):
 
 * ``A`` around the paper's home pose (the one recording diagnosed alone),
-* ``B`` around another pose (``center=CENTER_B``: the second recording "in other poses"),
-* ``C`` around a third pose (``CENTER_C``), never diagnosed: the held-out recording on which
-  ``--add`` of the first finding must lower the error.
+* ``B`` around another pose (``center=CENTER_B``, 10 s: the second recording "in other poses"),
+* ``C`` around a third pose (``CENTER_C``, 10 s), never diagnosed: the held-out recording on
+  which ``--add`` of the first finding must lower the error.
 
 The plant refuses a time delay and joint elasticity (they need a plant model of their own);
 those two are applied to its recordings afterwards through the registry
@@ -43,141 +43,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-SEED = 2512
+from urhrc.diagnose.hidden_set import (CASES, SEED, heldout, draw_effects, exact_model, _plant,  # noqa: E402
+                                      _excitation, _post_hoc, POST_HOC, CENTER_B, CENTER_C, DURATION,
+                                      DURATION_BC)
+
 CACHE = Path("/tmp/urhrc_hidden")
-CENTER_B = (0.8, -1.0, -1.0, -1.0, 0.9, 1.0)
-CENTER_C = (-0.8, -2.0, 1.0, -2.2, -0.9, -1.0)
-DURATION, RATE = 20.0, 100.0
-
-#: (kinds with 1-based joints; None for coupled kinds), fixed before any result was seen
-CASES = [
-    [("viscous", 3)], [("coulomb", 2)], [("stribeck", 5)], [("load_friction", 2)],
-    [("drift_friction", 4)], [("armature", 3)], [("cogging", 1)], [("spring", 2)],
-    [("current_offset", 2)], [("gain_error", 1)], [("deadzone", 4)], [("payload", None)],
-    [("tilt", None)], [("joint_elasticity", 2)], [("delay", None)], [("memory_friction", 6)],
-    [("backlash", 3)], [("spring", 5)], [("armature", 2)],
-    [("current_offset", 6), ("viscous", 1)], [("tilt", None), ("stribeck", 3)],
-    [("gain_error", 3), ("cogging", 5)],
-    [], [], [],
-]
-POST_HOC = ("delay", "joint_elasticity")       # the plant cannot simulate them
 
 
-def heldout(i):
-    return i % 3 == 2
-
-
-def _shape(kind, j, rng):
-    """A unit-size effect of ``kind`` on 0-based joint ``j`` with a drawn shape, and its size names."""
-    from urhrc.model.effects import PAYLOAD_PARAMS, make
-    from urhrc.model import dynamics as dyn
-    if kind == "viscous":
-        return make(kind, j, fv=1.0), ("fv",)
-    if kind == "coulomb":
-        return make(kind, j, fc_pos=1.0, fc_neg=rng.uniform(0.4, 1.6), v_eps=float(rng.choice([0.003, 0.01, 0.03]))), \
-            ("fc_pos", "fc_neg")
-    if kind == "stribeck":
-        return make(kind, j, fs=1.0, vs=rng.uniform(0.03, 0.2)), ("fs",)
-    if kind == "load_friction":
-        return make(kind, j, mu=1.0), ("mu",)
-    if kind == "drift_friction":
-        return make(kind, j, fv0=-rng.uniform(0, 0.5) * DURATION, rate=1.0), ("fv0", "rate")
-    if kind == "armature":
-        return make(kind, j, Ia=1.0), ("Ia",)
-    if kind == "cogging":
-        ph = rng.uniform(0, 2 * np.pi)
-        return make(kind, j, A=np.cos(ph), B=np.sin(ph), period=2 * np.pi / int(rng.integers(3, 30))), ("A", "B")
-    if kind == "spring":
-        return make(kind, j, k=1.0, q0=float(rng.uniform(-0.5, 0.5))), ("k",)   # q0 set from the run below
-    if kind == "current_offset":
-        return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
-    if kind == "gain_error":
-        return make(kind, j, e=float(rng.choice([-1.0, 1.0]))), ("e",)
-    if kind == "deadzone":
-        return make(kind, j, width=0.05), ("width",)
-    if kind == "payload":
-        m = rng.uniform(1.0, 4.0)
-        com = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.02, 0.12)])
-        pi = np.asarray(dyn.inertia_to_params(m, com, np.diag(rng.uniform(0.002, 0.01, 3)))) / m
-        return make(kind, -1, **dict(zip(PAYLOAD_PARAMS, pi.tolist()))), PAYLOAD_PARAMS
-    if kind == "tilt":
-        a = rng.uniform(0, 2 * np.pi)
-        return make(kind, -1, rx=0.01 * np.cos(a), ry=0.01 * np.sin(a)), ("rx", "ry")
-    if kind == "joint_elasticity":
-        return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
-    if kind == "delay":
-        return make(kind, -1, d=float(rng.choice([-1.0, 1.0])) * 0.01), ("d",)
-    if kind == "memory_friction":
-        return make(kind, j, fh=1.0, delta=float(rng.uniform(0.001, 0.004)), alpha=45.0), ("fh",)
-    if kind == "backlash":
-        return make(kind, j, fb=1.0, beta=float(rng.uniform(0.002, 0.01)), alpha=45.0), ("fb",)
-    raise KeyError(kind)
-
-
-def _scaled(e, names, s):
-    from urhrc.model.effects import make
-    return make(e.kind, e.joint, **{k: float(np.asarray(v)) * (s if k in names else 1.0) for k, v in e.params.items()})
-
-
-def draw_effects(i, ctx, sigma):
-    """Case ``i``'s effects, each sized on the clean sizing run's context ``ctx`` (exact model)."""
-    from urhrc.diagnose.candidates import effect_current
-    from urhrc.model.effects import make
-    rng = np.random.default_rng([SEED, i])
-    out = []
-    for kind, j1 in CASES[i]:
-        j = -1 if j1 is None else j1 - 1
-        e, names = _shape(kind, j, rng)
-        if kind == "spring":
-            e = make(kind, j, k=1.0, q0=float(np.mean(ctx.q[:, j]) + float(np.asarray(e.params["q0"]))))
-        target = rng.uniform(5.0, 12.0)
-        s = 1.0
-        for _ in range(1 if e.type.linear else 5):
-            z = np.sqrt(np.mean(effect_current(_scaled(e, names, s), ctx) ** 2, 0)) / sigma
-            s *= target / max(z.max(), 1e-12)
-            if kind == "delay":
-                s = float(np.clip(s, -5.0, 5.0))       # |d| <= 50 ms
-        out.append(_scaled(e, names, s))
-    return out
-
-
-def _plant(effects=()):
-    from urhrc import ur10
-    from urhrc.sim.plant import Plant
-    from urhrc.sim.truth import paper_truth
-    truth = paper_truth(ur10().rigid(), noise=1.0, seed=0)
-    if effects:
-        truth = truth.with_effects(*effects)
-    return Plant(ur10().rigid(), truth), truth
-
-
-def exact_model():
-    """The truth without hidden effects, as a model (the tool merged into its payload)."""
-    return _plant()[1].loaded_robot().replace(name="ur10")
-
-
-def _excitation(plant, seed, center=None):
-    from urhrc.sim.experiments import experiment
-    return experiment("excitation", plant, duration=DURATION, rate=RATE, seed=seed, center=center)
-
-
-def _post_hoc(ds, effects, exact):
-    """Apply the effects the plant cannot simulate to a recording through the registry."""
-    from urhrc import io
-    from urhrc.diagnose.candidates import effect_current
-    from urhrc.diagnose.compare import context
-    late = [e for e in effects if e.kind in POST_HOC]
-    if not late:
-        return ds
-    cur = np.asarray(ds.current, float).copy()
-    ctx = context(exact, ds)
-    for e in late:
-        cur = cur + effect_current(e, ctx)
-    return io.Dataset(t=ds.t, q=ds.q, qd=ds.qd, current=cur, wrench=ds.wrench, qdd=ds.qdd, labels=ds.labels,
-                      robot=ds.robot, meta=dict(ds.meta, post_hoc=[e.describe() for e in late]))
-
-
-def generate(cache: Path, cases=None, ident=True):
+def generate(cache: Path, cases=None, ident=True, reverse=False):
     from urhrc import io
     from urhrc.diagnose.compare import context, noise_floor
     from urhrc.model.store import save_model
@@ -210,20 +83,23 @@ def generate(cache: Path, cases=None, ident=True):
     ctx = context(exact, sizing)
     sigma = noise_floor(ctx.r)
     manifest = {"seed": SEED, "sigma": sigma.tolist(), "cases": []}
-    for i in range(len(CASES)) if cases is None else cases:
+    order = list(range(len(CASES)) if cases is None else cases)
+    for i in (order[::-1] if reverse else order):
         effects = draw_effects(i, ctx, sigma)
         plant, _ = _plant([e for e in effects if e.kind not in POST_HOC])
         recs = {}
         for tag, seed, center in (("A", 100 + i, None), ("B", 200 + i, CENTER_B), ("C", 300 + i, CENTER_C)):
             f = cache / f"case{i:02d}_{tag}.npz"
             if not f.exists():
-                io.save(_post_hoc(_excitation(plant, seed, center), effects, exact), f)
+                dur = DURATION if tag == "A" else DURATION_BC
+                io.save(_post_hoc(_excitation(plant, seed, center, dur), effects, exact), f)
             recs[tag] = str(f)
         manifest["cases"].append({"index": i, "heldout": heldout(i), "effects": [e.describe() for e in effects],
                                   "truth": [[e.kind, e.joint] for e in effects], "recordings": recs})
         print(f"case {i:2d} {'held-out' if heldout(i) else 'tuning  '} "
               f"{', '.join(e.describe() for e in effects) or 'clean'} ({time.time() - t0:.0f} s)", flush=True)
-    (cache / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    manifest["cases"].sort(key=lambda c: c["index"])
+    (cache / ("manifest.json" if not reverse else "manifest_reverse.json")).write_text(json.dumps(manifest, indent=1))
 
 
 # ------------------------------------------------------------------ evaluation
@@ -310,11 +186,13 @@ def main(argv=None):
     ap.add_argument("--cache", type=Path, default=CACHE)
     ap.add_argument("--part", choices=("tune", "heldout", "all"), default="all")
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--reverse", action="store_true", help="generate: the cases last to first, no identification "
+                    "(a second process beside the first)")
     a = ap.parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)
     if a.what == "generate":
-        generate(a.cache)
+        generate(a.cache, ident=not a.reverse, reverse=a.reverse)
     else:
         evaluate(a.cache, a.part, a.write)
 

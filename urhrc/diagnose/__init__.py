@@ -24,7 +24,7 @@ from .candidates import Candidate, candidates
 from .compare import compare, context, noise_floor
 from .hidden import hidden_effect_case
 from .refit import add_effect, before_after, load_model, save_model
-from .report import Finding, Report, finding_from
+from .report import _REFIT, Finding, Report, finding_from
 
 __all__ = ["diagnose", "add_effect", "save_model", "load_model", "before_after", "Report",
            "Finding", "hidden_effect_case", "candidates", "Candidate", "check_input"]
@@ -157,18 +157,36 @@ def diagnose(model, data, effects=None, max_effects: int = 3, kinds=None, n_bloc
     for st in steps:
         if st["best"] is None:
             break
-        f = finding_from(st["best"], st["fits"], st["confidence"])
+        f = finding_from(st["best"], st["fits"], st["confidence"], transfer, ctxs[0])
         findings.append(f)
-        if f.confidence == "low":
+        if f.confidence == "low" and not f.tied:
             warns.append(f"cannot tell {_n(f.kind)} on {f.where} from {f.runner_up} on these recordings; "
                          f"to tell them apart: {f.hint}")
-    rejected = []
-    for f in [f for f in steps[0]["fits"] if f.rejected][:8]:      # the 8 best-scoring rejected ones
-        J = list(range(ctxs[0].n)) if f.candidate.joint < 0 else [f.candidate.joint]
-        what = "; ".join(f"{nm} (joint {J[k] + 1}: RMS error {b:.3f} -> {a:.3f} A, noise {s:.3f} A)"
-                         for (nm, k, b, a, s) in f.rejected)
-        rejected.append(f"{_n(f.candidate.kind)} on {f.candidate.where()}: fitted on the other recordings it "
-                        f"makes these worse: {what}")
+    found = {f.candidate.label() for f in findings}
+    rejected, seen = [], set()
+    for st in steps:                                 # a rejected candidate is never a finding, nor listed twice
+        for f in [f for f in st["fits"] if f.rejected and f.rejected[0][1] >= 0]:
+            lab = f.candidate.label()
+            if lab in found or lab in seen or len(rejected) >= 8:   # the 8 best-scoring rejected ones
+                continue
+            seen.add(lab)
+            J = list(range(ctxs[0].n)) if f.candidate.joint < 0 else [f.candidate.joint]
+            what = "; ".join(f"{nm} (joint {J[k] + 1}: RMS error {b:.3f} -> {a:.3f} A, noise {s:.3f} A)"
+                             for (nm, k, b, a, s) in f.rejected)
+            rejected.append(f"{_n(f.candidate.kind)} on {f.candidate.where()}: fitted on the other recordings it "
+                            f"makes these worse: {what}")
+    lost = []
+    for st in steps:
+        for f in st.get("lost", []):
+            per = ", ".join(f"{h.name} {-100 * h.improvement:+.0f} % (re-fit {-100 * r.improvement:+.0f} %)"
+                            for h, r in zip(f.held or [], f.refit_held or []))
+            lost.append(f"{_n(f.candidate.kind)} on {f.candidate.where()} explains {100 * f.explained:.0f} % of the "
+                        f"error on the recordings it was not fitted on, re-fitting {_REFIT} "
+                        f"{100 * f.refit_explained:.0f} % (held out: {per}): the re-fit carries over better")
+    last = steps[-1] if steps else {}
+    unclear = [f"{_n(f.candidate.kind)} on {f.candidate.where()} takes out {100 * max(f.excess_explained, 0):.0f} % of "
+               "the error above the noise there" for f in last.get("fits", [])[:1]
+               if last.get("best") is None and not findings]
     ranking = [_row(f, ctxs[0].n) for f in steps[0]["fits"][:15]]
     at_noise = bool(np.all(np.asarray(cmp_["rms_over_noise"]) < 1.2))
     top = steps[0]["fits"][0] if steps[0]["fits"] else None
@@ -177,7 +195,8 @@ def diagnose(model, data, effects=None, max_effects: int = 3, kinds=None, n_bloc
     return Report(verdict=verdict, findings=findings, warnings=warns, comparison=cmp_, ranking=ranking,
                   noise=cmp_["noise"], model_effects=[e.describe() for e in m.effects], data_info=info,
                   ctx=ctxs[0], steps=steps, transfer=transfer, rejected=rejected,
-                  refit=[float(x) for x in steps[0]["refit"][0]] + [float(steps[0]["refit"][1])])
+                  refit=[float(x) for x in steps[0]["refit"][0]] + [float(steps[0]["refit"][1])],
+                  lost=lost, unclear=unclear)
 
 
 def _row(f, n):
@@ -187,7 +206,8 @@ def _row(f, n):
             "joint": None if f.candidate.joint < 0 else f.candidate.joint + 1, "where": f.candidate.where(),
             "n_params": int(f.n_params), "explained": round(float(f.explained), 4), "score": round(float(f.score), 2),
             "F": round(float(f.F), 3), "n_eff": round(float(f.n_eff), 1), "significant": bool(f.significant),
-            "beats_refit": bool(f.beats_refit), "revealed": bool(f.revealed), "rejected": bool(f.rejected),
+            "beats_refit": bool(f.beats_refit), "refit_explained": round(float(f.refit_explained), 4),
+            "excess_explained": round(float(f.excess_explained), 4), "revealed": bool(f.revealed), "rejected": bool(f.rejected),
             "held_out": [held_dict(h, J) for h in (f.held or [])]}
 
 

@@ -4,11 +4,28 @@ Each candidate is fitted (conditionally linear least squares, see :mod:`.candida
 one held-out unit and predicts that unit (:mod:`.transfer`: one unit per recording when there are
 several, so transfer between recordings is checked; contiguous time blocks of one recording
 otherwise). The held-out drop of ``sum((error / noise)^2)`` is its gain, its score
-``gain - p log(n_obs)`` (BIC-like) ranks it. It becomes a finding only if it passes the tests of
-:mod:`.transfer`: no held-out recording made worse by more than its noise, significant against
-the effective number of independent held-out samples, above :data:`MIN_EXPLAINED` of the error,
-above re-fitting the model's own parameters, and revealed by the motion. Effects are found one
-at a time: the best one is taken out of the error (of every recording) and the ranking repeated.
+``gain - p log(n_obs)`` (BIC-like) ranks it. Effects are found one at a time: the best one is
+taken out of the error (of every recording) and the ranking repeated.
+
+A candidate *explains a clear part of the excess* (:func:`clear`) when it passes the tests of
+:mod:`.transfer` (no held-out recording made worse, significant against the effective number
+of held-out samples, at least :data:`~.transfer.MIN_EXPLAINED` of the error, revealed by the
+motion) and its held-out gain is at least :data:`CLEAR_SHARE` of the held-out error *above the
+noise* on its joints (the excess, ``sse0 - n_obs`` in noise units). Only then is it named;
+when none is, the answer is "nothing to add".
+
+It is then weighed against re-fitting the model's own parameters on its joints (the same
+held-out scoring, :func:`.transfer.refit_gains`):
+
+* **several recordings** (held out per recording: transfer): the one with the larger gain on the
+  recordings it was not fitted on wins. A candidate that wins is a finding; one that loses is
+  not, and the report says so with both numbers (re-identify the model instead).
+* **one recording** (held-out time blocks): a re-fit of 60-odd parameters imitates many effects
+  on one trajectory (a spring, an armature, a payload, a gain error are all in or near its
+  span), and held-out blocks of the same trajectory cannot tell them apart. A clear candidate
+  is always a finding; unless its gain beats the re-fit's by :data:`TIE_SHARE` of the excess,
+  it is *tied*: the finding names both and says which recording would decide. Confidence is
+  never "high" on one recording.
 """
 from __future__ import annotations
 
@@ -18,6 +35,13 @@ from .candidates import candidates, effect_current, fitted_effect, grid_bases, p
 from .transfer import MIN_EXPLAINED, moving_joints, refit_gains, score, summary, units, worse
 
 AT_NOISE = 1.1           # the error must be above 1.1 x the noise floor somewhere
+#: a named effect explains at least this share of the held-out error above the noise on its joints.
+#: Half: it is then the main thing missing there (what is left is smaller than what it took out).
+#: On the identified nominals of docs/diagnosis.md's tuning part the best candidate on a clean
+#: recording took at most ~30 % of the (small) excess, a planted effect of 5-12 noise levels 85-100 %.
+CLEAR_SHARE = 0.5
+#: one recording: a candidate beats the re-fit only by more than this share of the excess (else tied)
+TIE_SHARE = 0.1
 
 
 def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None, cache=None) -> Fit:
@@ -35,14 +59,25 @@ def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None, cache=
     ref = 0.0 if refit is None else (refit[1] if c.joint < 0 else float(refit[0][c.joint]))
     return Fit(candidate=c, params=to_params(c, nl, th), n_params=p, gain_cv=gain, sse0=sse0, sse_cv=sse1,
                n_obs=n_obs, score=sc, F=F, significant=sig, held=held, rejected=worse(held, p, len(ctxs) > 1),
-               beats_refit=bool(gain > max(ref, 0.0)),
+               beats_refit=bool(gain > max(ref, 0.0)), refit_gain=float(max(ref, 0.0)),
                revealed=any(j in moving for j in J), n_eff=n_eff)
 
 
-def eligible(f: Fit) -> bool:
-    """Whether a fitted candidate may be reported as a finding (all tests of :mod:`.transfer`)."""
-    return (f.significant and f.explained >= MIN_EXPLAINED and not f.rejected and f.beats_refit
-            and f.revealed)
+def clear(f: Fit) -> bool:
+    """Whether a candidate explains a clear part of the excess (see the module docstring)."""
+    return (f.significant and f.explained >= MIN_EXPLAINED and not f.rejected and f.revealed
+            and f.gain_cv >= CLEAR_SHARE * f.excess)
+
+
+def tied(f: Fit) -> bool:
+    """One recording: the re-fit explains about as much as the candidate, or more."""
+    return f.gain_cv - f.refit_gain <= TIE_SHARE * f.excess
+
+
+def eligible(f: Fit, transfer: bool = False) -> bool:
+    """Whether a fitted candidate is a finding: clear, and (several recordings) beating the re-fit
+    on the recordings it was not fitted on."""
+    return clear(f) and (f.beats_refit or not transfer)
 
 
 def rank(ctxs, rs, sigmas, us, kinds=None, exclude=(), refit=None, moving=None, cache=None):
@@ -56,26 +91,32 @@ def rank(ctxs, rs, sigmas, us, kinds=None, exclude=(), refit=None, moving=None, 
     fits.sort(key=lambda f: -f.score)
     if fits:
         tol = 2 * np.log(max(fits[0].n_obs, 2))
-        close = [f for f in fits if f.score >= fits[0].score - tol and eligible(f) == eligible(fits[0])]
+        tr = len(ctxs) > 1
+        close = [f for f in fits if f.score >= fits[0].score - tol and eligible(f, tr) == eligible(fits[0], tr)]
         simplest = min(close, key=lambda f: (f.n_params, -f.score))
         fits.remove(simplest)
         fits.insert(0, simplest)
     return fits
 
 
-def confidence(fits, best=None):
+def confidence(fits, best=None, transfer=True):
     """``(level, margin)``: how far ``best`` (default the first) is ahead of the best other
     candidate that is not rejected for transfer.
 
     ``margin`` is the score difference in log-likelihood units (half the chi^2 difference):
     > 10 "high", > 3 "medium", else "low" (the two are hard to tell apart on these recordings).
+    Without transfer (one recording) it is at most "medium", and "low" when the re-fit of the
+    model's own parameters explains about as much (:func:`tied`).
     """
     best = fits[0] if best is None and fits else best
     others = [f for f in fits if f is not best and not f.rejected]
-    if best is None or not others:
+    if best is None:
         return "high", float("inf")
-    m = 0.5 * (best.score - others[0].score)
-    return ("high" if m > 10 else "medium" if m > 3 else "low"), float(m)
+    m = 0.5 * (best.score - others[0].score) if others else float("inf")
+    level = "high" if m > 10 else "medium" if m > 3 else "low"
+    if not transfer:
+        level = "low" if tied(best) else ("medium" if level == "high" else level)
+    return level, float(m)
 
 
 def collinearity(ctx, a, b):
@@ -97,19 +138,31 @@ def attribute(ctxs, sigmas, max_effects=3, kinds=None, n_blocks=5, names=None):
     if not isinstance(ctxs, (list, tuple)):
         ctxs, sigmas = [ctxs], [sigmas]
     us = units(ctxs, names, n_blocks)
+    transfer = len(ctxs) > 1
     moving = moving_joints(ctxs)
     rs = [c.r.copy() for c in ctxs]
     steps = []
     taken = set()
+    rejected = set()     # a candidate rejected for transfer at one step is never a finding later
     cache = {}           # stacked bases and Gram matrices: the steps change only the error rs
     for _ in range(max_effects):
-        refit = refit_gains(ctxs, rs, sigmas, us, cache)
+        refit_held = {}
+        refit = refit_gains(ctxs, rs, sigmas, us, cache, refit_held)
         fits = [f for f in rank(ctxs, rs, sigmas, us, kinds, refit=refit, moving=moving, cache=cache)
                 if f.candidate.label() not in taken]
+        for f in fits:
+            if f.candidate.label() in rejected and not f.rejected:
+                f.rejected = [("an earlier step", -1, 0.0, 0.0, 0.0)]
+            f.refit_held = refit_held["all" if f.candidate.joint < 0 else f.candidate.joint]
+        rejected |= {f.candidate.label() for f in fits if f.rejected}
         above = any(np.any(np.sqrt(np.mean(r ** 2, 0)) / s > AT_NOISE) for r, s in zip(rs, sigmas))
-        best = next((f for f in fits if eligible(f)), None) if above else None
-        step = {"fits": fits, "best": best, "confidence": confidence(fits, best), "refit": refit,
-                "r_before": [r.copy() for r in rs], "r_after": None}
+        best = next((f for f in fits if eligible(f, transfer)), None) if above else None
+        # several recordings: clear candidates ranked above the finding that the re-fit beat
+        lost = [f for f in fits[:fits.index(best) if best is not None else len(fits)]
+                if clear(f) and not f.beats_refit][:2] if (above and transfer) else []
+        step = {"fits": fits, "best": best, "confidence": confidence(fits, best, transfer), "refit": refit,
+                "r_before": [r.copy() for r in rs], "r_after": None, "lost": lost,
+                "clear": [f for f in fits if clear(f)][:3] if above else []}
         for f in fits[:2]:
             f.contribution = effect_current(fitted_effect(f), ctxs[0])
         steps.append(step)

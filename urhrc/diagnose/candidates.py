@@ -214,17 +214,34 @@ def _batched_generic(c: Candidate, ctx, pts):
             for k, v in nl.items():
                 base[k][g, 0] = float(v)
         zero = dict(base, **{k: np.zeros((G, 1)) for k in lin})
-        x = ctx.inputs(j)
-        if t.stage == "torque":
-            ev = lambda p: np.broadcast_to(np.asarray(t.fn(p, x)), (G, ctx.N)) / ctx.K[j]
-        else:
-            i = ctx.i_model[:, j]
-            ev = lambda p: np.broadcast_to(np.asarray(t.fn(p, x, i)) - i, (G, ctx.N))
-        off = ev(zero)
-        cols = [ev(dict(zero, **{k: np.ones((G, 1))})) - off for k in lin]
+        x = ctx.inputs(j)._replace(robot=None)          # uncoupled kinds need no robot
+        # the offset (linear parameters 0) and each linear parameter at 1, in one jitted program
+        pts_all = [zero] + [dict(zero, **{k: np.ones((G, 1))}) for k in lin]
+        stacked = {k: np.concatenate([q[k] for q in pts_all]) for k in zero}
+        out = np.asarray(_generic_eval(c.kind)(stacked, x, ctx.i_model[:, j], float(ctx.K[j])))
+        out = np.broadcast_to(out, ((1 + len(lin)) * G, ctx.N)).reshape(1 + len(lin), G, ctx.N)
+        off = out[0]
+        cols = [out[1 + a] - off for a in range(len(lin))]
     except Exception:
         return None
     return _split(off, cols, ctx.N)
+
+
+@functools.lru_cache(maxsize=None)
+def _generic_eval(kind):
+    """Jitted ``(params (G', 1) each, EffectInput (N,) of one joint, i_model (N,), K) -> (G', N)``:
+    what an uncoupled stateless kind adds to the current [A] (one program per kind and shape, kept
+    by the persistent compilation cache; op by op it would dispatch hundreds of small ones)."""
+    import jax
+    import jax.numpy as jnp
+    t = REGISTRY[kind]
+    if t.stage == "torque":
+        def ev(p, x, i, K):
+            return jnp.broadcast_to(t.fn(p, x), (next(iter(p.values())).shape[0], x.q.shape[0])) / K
+    else:
+        def ev(p, x, i, K):
+            return jnp.broadcast_to(t.fn(p, x, i) - i, (next(iter(p.values())).shape[0], x.q.shape[0]))
+    return jax.jit(ev)
 
 
 def grid_bases(c: Candidate, ctx):
@@ -331,6 +348,23 @@ class Fit:
     beats_refit: bool = True     # scores above re-fitting the model's own parameters on its joints
     revealed: bool = True        # one of its joints moves in some recording
     n_eff: float = 0.0           # effective number of independent held-out samples
+    refit_gain: float = 0.0      # held-out gain of re-fitting the model's own parameters on its joints
+    refit_held: list | None = None   # ... per held-out unit (:class:`.transfer.Held`)
+
+    @property
+    def excess(self):
+        """Held-out error above the noise on its joints, ``sum((error/noise)^2) - n_obs`` (>= 0)."""
+        return max(0.0, self.sse0 - self.n_obs)
+
+    @property
+    def excess_explained(self):
+        """Share of that excess its held-out gain takes out."""
+        return self.gain_cv / self.excess if self.excess > 0 else 0.0
+
+    @property
+    def refit_explained(self):
+        """Fraction of the held-out error on its joints the re-fit explains (as :attr:`explained`)."""
+        return max(0.0, self.refit_gain / self.sse0) if self.sse0 > 0 else 0.0
 
     @property
     def explained(self):

@@ -28,6 +28,8 @@ def main_diagnose(argv=None) -> int:
     ap.add_argument("--add", action="append", default=[], metavar="KIND[:joint=J][,NAME=VALUE]",
                     help="add this effect (parameters given are held fixed, the others fitted), refit it "
                          "and save the new model (repeatable)")
+    ap.add_argument("--held-out", nargs="+", default=[], metavar="RECORDING",
+                    help="with --add: recordings not fitted on, on which the error before and after is printed too")
     ap.add_argument("--out", help="folder for the new model (with --add) and the report")
     ap.add_argument("--report", help="folder for the report (default: --out or ./diagnosis)")
     ap.add_argument("--json", action="store_true", help="print the machine-readable result")
@@ -44,6 +46,9 @@ def main_diagnose(argv=None) -> int:
         model = _robot(a.robot)
         adds = [effect_from_spec(spec) for spec in a.add]
         parts = [io.load(f) for f in a.recording]
+        if a.held_out and not a.add:
+            raise ValueError("--held-out is for --add (the error before and after the added effect)")
+        held = [io.load(f) for f in a.held_out]
     except (ValueError, OSError) as exc:
         print(f"urhrc diagnose: error: {exc}", file=sys.stderr)
         return 2
@@ -77,21 +82,24 @@ def main_diagnose(argv=None) -> int:
                 before_after_figure(ba, report_dir / "before_after.png")
             print(f"added {', '.join(e.describe() for e in new.effects[len(model.effects):])}")
             print(before_after_table(ba))
+            for f_, d_ in zip(a.held_out, held):
+                with prog.stage(f"scoring {f_} (not fitted on) before and after"):
+                    bh = before_after(model, new, d_)
+                print(f"held out, not fitted on: {f_}")
+                print(before_after_table(bh))
             print(f"saved the new model to {f}")
             model = new
         how = ("each candidate fitted on all but one recording, scored on the one left out" if len(parts) > 1
                else "one recording: candidates scored on held-out time blocks")
         with prog.stage(f"diagnosing {len(parts)} recording(s) ({how}; the first fits compile)"):
             rep = diagnose(model, data, max_effects=a.max_effects, names=names)
+        # the answer first: the report's figures are not on its path
+        print(rep.to_json() if a.json else rep.text(), flush=True)
         if rep.ctx is not None:
             with prog.stage("writing the report and its figures"):
                 md = write_diagnosis(rep, report_dir)
-    if a.json:
-        print(rep.to_json())
-    else:
-        print(rep.text())
-        if rep.ctx is not None:
-            print(f"report: {md}")
+            if not a.json:
+                print(f"report: {md}")
     return 0 if rep.verdict != "bad input" else 1
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .attribution import CLEAR_SHARE, tied
 from .candidates import Fit
 
 
@@ -37,6 +38,11 @@ class Finding:
     n_params: int
     held_out: list = dataclasses.field(default_factory=list)   # per held-out unit (dicts, joints from 1)
     transfer: bool = False        # scored on recordings it was not fitted on
+    tied: bool = False            # one recording: re-fitting the model's own parameters explains about as much
+    refit_explained: float = 0.0  # held-out fraction of the error on its joints that re-fit explains
+    refit_held_out: list = dataclasses.field(default_factory=list)   # ... per held-out unit
+    excess_explained: float = 0.0  # held-out share of the error above the noise it takes out
+    decide: str = ""              # what would tell it from the re-fit (tied findings)
 
     @property
     def candidate(self):
@@ -48,17 +54,30 @@ class Finding:
         return "all joints" if self.joint < 0 else f"joint {self.joint + 1}"
 
     def sentence(self):
+        on = "recordings it was not fitted on" if self.transfer else "held-out samples"
+        if self.tied:
+            return (f"{self.where}: {self.signature}; missing: {_name(self.kind)} ({_short(self.kind, self.params)}), "
+                    f"or {_REFIT} re-fitted: they explain {100 * self.explained:.0f} % and "
+                    f"{100 * self.refit_explained:.0f} % of the remaining error on {on}; this recording cannot tell "
+                    f"them apart; {self.decide}")
         conf = {"high": "", "medium": "; fairly sure",
                 "low": f"; not sure: {self.runner_up} fits almost as well"}[self.confidence]
-        on = "recordings it was not fitted on" if self.transfer else "held-out samples"
         return (f"{self.where}: {self.signature}; most likely missing: {_name(self.kind)} "
                 f"(explains {100 * self.explained:.0f} % of the remaining error on {on}{conf})")
 
     def held_line(self):
-        """Per held-out recording: the improvement of the error on the finding's joints."""
+        """Per held-out recording: the improvement of the error on the finding's joints, against the re-fit."""
         if not self.transfer or not self.held_out:
             return ""
-        return "held out: " + ", ".join(f"{h['recording']} {-100 * h['improvement']:+.0f} %" for h in self.held_out)
+        ref = {h["recording"]: h for h in self.refit_held_out}
+        parts = []
+        for h in self.held_out:
+            r = ref.get(h["recording"])
+            parts.append(f"{h['recording']} {-100 * h['improvement']:+.0f} %"
+                         + ("" if r is None else f" (re-fit: {-100 * r['improvement']:+.0f} %)"))
+        return ("held out: " + ", ".join(parts) + f"; it carries over to the recordings it was not fitted on "
+                f"better than {_REFIT} re-fitted ({100 * self.explained:.0f} % against "
+                f"{100 * self.refit_explained:.0f} % of the error there): it wins")
 
     def to_dict(self):
         d = _clean(dataclasses.asdict(self))
@@ -87,8 +106,33 @@ def _clean(x):
     return x
 
 
-def finding_from(fit: Fit, fits, conf) -> Finding:
+_REFIT = "the model's own parameters (link inertials, rotor inertia, eq. (23) friction)"
+
+
+def _short(kind, params):
+    """The fitted parameters in a few words (``spring``: where it pulls to)."""
+    if kind == "spring":
+        return f"k = {params.get('k', 0.0):.3g} N m/rad, pulling towards {params.get('q0', 0.0):.2f} rad"
+    items = [f"{k} = {v:.3g}" for k, v in params.items()][:4]
+    return ", ".join(items)
+
+
+def decide_hint(j, ctx=None):
+    """What recording would tell a candidate on joint ``j`` (0-based; -1 all) from the re-fit."""
+    which = "the joints" if j < 0 else f"joint {j + 1}"
+    sim = "urhrc simulate excitation --center Q1 .. Q6 (other angles than this recording's)"
+    if ctx is not None:
+        c = np.round(np.clip(np.mean(ctx.q, 0) + np.where(np.arange(ctx.n) == j, 0.8, 0.0) if j >= 0 else
+                             np.mean(ctx.q, 0) + 0.6, -2.0, 2.0), 1)
+        c[1] = float(np.clip(c[1], -2.2, -0.95))
+        sim = "urhrc simulate excitation --center " + " ".join(f"{x:g}" for x in c)
+    return (f"a recording in other poses of {which} can (diagnose both together: for example `{sim}` "
+            "on the simulated robot, or a recorded run around other angles)")
+
+
+def finding_from(fit: Fit, fits, conf, transfer=None, ctx=None) -> Finding:
     from . import held_dict
+    tr = (bool(fit.held) and not any(" block " in h.name for h in fit.held)) if transfer is None else transfer
     t = fit.candidate.type
     ru = next((f for f in fits if f is not fit and not f.rejected), None)
     j = fit.candidate.joint
@@ -100,7 +144,11 @@ def finding_from(fit: Fit, fits, conf) -> Finding:
                    hint=(t.hint or "").format(j=j + 1 if j >= 0 else "1-6"), n_params=fit.n_params,
                    held_out=[held_dict(h, fit.candidate.joints or list(range(len(h.rms_before))))
                              for h in (fit.held or [])],
-                   transfer=bool(fit.held) and not any(" block " in h.name for h in fit.held))
+                   transfer=tr, tied=bool(not tr and tied(fit)), refit_explained=float(fit.refit_explained),
+                   refit_held_out=[held_dict(h, fit.candidate.joints or list(range(len(h.rms_before))))
+                                   for h in (fit.refit_held or [])],
+                   excess_explained=float(fit.excess_explained),
+                   decide=decide_hint(j, ctx) if not tr and tied(fit) else "")
 
 
 @dataclasses.dataclass
@@ -121,6 +169,8 @@ class Report:
     rejected: list = dataclasses.field(default_factory=list)   # messages: candidates that fail transfer
     refit: list = dataclasses.field(default_factory=list)      # held-out gain of re-fitting the model's own
                                                                 # parameters: per joint, then all joints
+    lost: list = dataclasses.field(default_factory=list)       # messages: clear candidates the re-fit beat
+    unclear: list = dataclasses.field(default_factory=list)    # the best candidates below the threshold
 
     @property
     def best(self):
@@ -143,16 +193,26 @@ class Report:
             lines.append("cannot diagnose this recording (see the warnings above)")
         elif not self.findings:
             worst = int(np.argmax(self.comparison["rms_over_noise"]))
-            lines.append(f"the error is above the noise (joint {worst + 1}: "
-                         f"{self.comparison['rms_over_noise'][worst]:.1f} x the noise floor) but no "
-                         "candidate effect explains it on held-out data beyond what re-fitting the model's own "
-                         "parameters (link inertials, rotor inertia, eq. (23) friction) would: nothing to add; "
-                         "if the error matters, re-identify the model")
+            if self.lost:
+                lines.append(f"the error is above the noise (joint {worst + 1}: "
+                             f"{self.comparison['rms_over_noise'][worst]:.1f} x the noise floor); re-fitting "
+                             f"{_REFIT} carries over to the recordings it was not fitted on better than any named "
+                             "effect: nothing to add; re-identify the model (urhrc identify) on these recordings")
+            else:
+                lines.append(f"the error is above the noise (joint {worst + 1}: "
+                             f"{self.comparison['rms_over_noise'][worst]:.1f} x the noise floor) but no named "
+                             f"effect explains {100 * CLEAR_SHARE:.0f} % or more of the error above the noise on "
+                             "held-out data (then it would be the main thing missing): nothing to add; if the error "
+                             "matters, re-identify the model")
+                for msg in self.unclear:
+                    lines.append(f"   best candidate: {msg}")
         for k, f in enumerate(self.findings):
             lines.append(f"{k + 1}. {f.sentence()}")
             if f.held_line():
                 lines.append(f"   {f.held_line()}")
             lines.append(f"   add it: --add {f.to_dict()['add']}")
+        for msg in self.lost:
+            lines.append(f"the re-fit wins: {msg}")
         for msg in self.rejected:
             lines.append(f"rejected: {msg}")
         return "\n".join(lines)
@@ -160,6 +220,7 @@ class Report:
     def to_dict(self) -> dict:
         return _clean({"verdict": self.verdict, "transfer_checked": self.transfer,
                        "findings": [f.to_dict() for f in self.findings], "rejected": list(self.rejected),
+                       "refit_wins": list(self.lost),
                        "warnings": list(self.warnings), "comparison": self.comparison,
                        "ranking": self.ranking, "noise": self.noise, "refit_gain": self.refit,
                        "model_effects": self.model_effects, "data": self.data_info})

@@ -155,7 +155,7 @@ def score(bases, J, ctxs, rs, sigmas, us, p, cache=None):
     grams = cache.get("A")
     new_grams = grams is None
     if new_grams:
-        grams = []
+        grams, cache["Pt"], cache["offz"] = [], [], []
     G = Phis[0].shape[0]
     per = []                     # per unit: (A (G, p, p), c (G, p), s (G,))
     zs = []
@@ -163,12 +163,15 @@ def score(bases, J, ctxs, rs, sigmas, us, p, cache=None):
         sg = sigmas[u.k][J]
         rz = rs[u.k][u.sl][:, J] / sg
         zs.append(rz)
-        P = (Phis[u.k][:, u.sl] / sg[None, None, :, None])
-        P = P.reshape(G, P.shape[1] * P.shape[2], P.shape[3])               # (G, n |J|, p)
-        y = (rz[None] - offs[u.k][:, u.sl] / sg).reshape(G, -1)              # (G, n |J|)
-        Pt = P.transpose(0, 2, 1)
-        if new_grams:
+        if new_grams:                                      # the scaled bases of a unit: kept with its Gram
+            P = (Phis[u.k][:, u.sl] / sg[None, None, :, None])
+            P = P.reshape(G, P.shape[1] * P.shape[2], P.shape[3])           # (G, n |J|, p)
+            Pt = np.ascontiguousarray(P.transpose(0, 2, 1))
             grams.append(Pt @ P)                           # BLAS: the refit has 60-84 columns
+            cache["Pt"].append(Pt)
+            cache["offz"].append((offs[u.k][:, u.sl] / sg).reshape(G, -1))
+        Pt = cache["Pt"][i]
+        y = rz.reshape(1, -1) - cache["offz"][i]                             # (G, n |J|)
         c = (Pt @ y[:, :, None])[:, :, 0]
         per.append((grams[i], c, np.sum(y * y, 1)))
     if new_grams:
@@ -252,20 +255,24 @@ def refit_bases(ctx, J):
     return ctx._cache[key]
 
 
-def refit_gains(ctxs, rs, sigmas, us, cache=None):
+def refit_gains(ctxs, rs, sigmas, us, cache=None, held_out=None):
     """Held-out gains of re-fitting the model's own parameters: ``(per joint (n,), all joints)``.
 
     ``cache``: optional dict kept by the caller while ``sigmas`` and ``us`` stay the same (see
-    :func:`score`)."""
+    :func:`score`). ``held_out``: optional dict, filled with the per-unit :class:`Held` results
+    (key: the 0-based joint, or ``"all"``), for the report's numbers."""
     n = ctxs[0].n
     cache = {} if cache is None else cache
+    held_out = {} if held_out is None else held_out
     per = []
     for j in range(n):
         held, _ = score([refit_bases(c, [j]) for c in ctxs], [j], ctxs, rs, sigmas, us, 64,
                         cache.setdefault(("refit", j), {}))
+        held_out[j] = held
         per.append(summary(held, 64)[0])
     held, _ = score([refit_bases(c, list(range(n))) for c in ctxs], list(range(n)), ctxs, rs, sigmas, us, 60 + 4 * n,
                     cache.setdefault(("refit", "all"), {}))
+    held_out["all"] = held
     return np.asarray(per), float(summary(held, 60 + 4 * n)[0])
 
 
