@@ -12,6 +12,15 @@ Recording: ``urhrc simulate excitation --duration 50 --rate 100`` (5,000 rows; m
 temporary folder, or ``--recording``). Robot ``ur10`` (or ``--robot``).
 
     python benchmarks/bench_diagnose.py [--reps 2] [--duration 50] [--rate 100] [--no-old]
+
+``--fresh N`` (issue 25 item 4) times the command itself instead: ``urhrc diagnose REC --robot M``
+in N fresh processes one after another, sharing one persistent compilation cache (a new folder:
+the first run fills it, the later ones find it warm), on a 20 s, 100 Hz recording of the plant
+with a spring planted on joint 2, and the exact model of the plant (``hidden_set.exact_model``):
+the time until the answer is printed, and until the process ends (the report written); then
+in one process ``diagnose()`` warm and ``write_diagnosis``. Alternating is not needed (one path).
+
+    python benchmarks/bench_diagnose.py --fresh 3
 """
 from __future__ import annotations
 
@@ -104,8 +113,45 @@ def agreement(a, b):
     return same, rel
 
 
+def fresh(n_runs, tmp):
+    """``urhrc diagnose`` in fresh processes with a warm persistent cache (see the module docstring)."""
+    from urhrc.diagnose.hidden_set import exact_model
+    from urhrc.model.store import save_model
+    rec, model_dir, cache = tmp / "rec.csv", tmp / "model", tmp / "jax-cache"
+    env = {**{k: v for k, v in os.environ.items() if not k.startswith("JAX_")}, "PYTHONPATH": str(ROOT),
+           "XDG_CACHE_HOME": str(cache)}      # the command's own cache logic: XDG_CACHE_HOME/urhrc/jax
+    subprocess.run([sys.executable, "-m", "urhrc", "simulate", "excitation", "--duration", "20", "--rate", "100",
+                    "--effect", "spring:joint=2,k=30,q0=-1.3", "--out", str(rec), "--quiet"], check=True, env=env,
+                   capture_output=True)
+    save_model(exact_model(), model_dir)
+    print(f"fresh processes: urhrc diagnose {rec.name} (20 s, 100 Hz) --robot <exact model>, one cache {cache.name}; "
+          f"{os.cpu_count()} cores")
+    print("| run | cache | answer printed [s] | process ends [s] | load (1 min) |")
+    print("|---|---|---|---|---|")
+    for k in range(n_runs):
+        t0 = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-m", "urhrc", "diagnose", str(rec), "--robot", str(model_dir),
+                              "--report", str(tmp / f"rep{k}"), "--quiet"], stdout=subprocess.PIPE, text=True,
+                             env=env)
+        t_answer, first = None, None
+        for line in p.stdout:
+            if t_answer is None and (line[:2] == "1." or "nothing" in line):
+                t_answer, first = time.perf_counter() - t0, line.strip()
+        p.wait()
+        print(f"| {k + 1} | {'cold' if k == 0 else 'warm'} | {t_answer:.2f} | {time.perf_counter() - t0:.2f} | "
+              f"{os.getloadavg()[0]:.2f} |", flush=True)
+    print(f"answer: {first[:160]}")
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    model, data = resolve_model(str(model_dir)), io.load(str(rec))
+    times = [one(model, data, tmp / f"inproc{k}")[:2] for k in range(3)]
+    print("in one process: diagnose() " + ", ".join(f"{d:.2f}" for d, _ in times) + " s; write_diagnosis "
+          + ", ".join(f"{r:.2f}" for _, r in times) + f" s (calls 1-3); load {os.getloadavg()[0]:.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--fresh", type=int, default=0, help="time the command in N fresh processes instead")
     ap.add_argument("--recording", help="a recording (default: simulate one)")
     ap.add_argument("--robot", default="ur10")
     ap.add_argument("--duration", type=float, default=50.0)
@@ -115,6 +161,8 @@ def main():
     ap.add_argument("--no-old", action="store_true")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_diagnose_"))
+    if a.fresh:
+        return fresh(a.fresh, tmp)
     rec = a.recording
     if rec is None:
         rec = str(tmp / "rec.csv")

@@ -43,16 +43,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from urhrc.diagnose.hidden_set import (CASES, SEED, heldout, draw_effects, exact_model, _plant,  # noqa: E402
-                                      _excitation, _post_hoc, POST_HOC, CENTER_B, CENTER_C, DURATION,
-                                      DURATION_BC)
+from urhrc.diagnose.hidden_set import (CASES, SEED, case_recordings, draw_effects, exact_model, heldout,  # noqa: E402
+                                      sizing, _plant)
 
 CACHE = Path("/tmp/urhrc_hidden")
+PAYLOAD_COM = (0.05, 0.03, 0.05)     # static_poses(asymmetric=True): (0, 0, 0.05) + its default offset
 
 
 def generate(cache: Path, cases=None, ident=True, reverse=False):
     from urhrc import io
-    from urhrc.diagnose.compare import context, noise_floor
     from urhrc.model.store import save_model
     from urhrc.sim.experiments import experiment
     cache.mkdir(parents=True, exist_ok=True)
@@ -64,38 +63,39 @@ def generate(cache: Path, cases=None, ident=True, reverse=False):
         d = cache / "ident"
         d.mkdir(exist_ok=True)
         runs = {"static.npz": ("static_poses", dict(n_poses=150, seed=11)),
-                "static_4kg.npz": ("static_poses", dict(n_poses=150, seed=11, payload=4.0)),
-                "joint1.npz": ("joint1", dict(seed=12)), "joint1_4kg.npz": ("joint1", dict(seed=12, payload=4.0))}
+                # the payload off the flange axis (as the paper's, for K_6): centre of mass PAYLOAD_COM
+                "static_4kg_asym.npz": ("static_poses", dict(n_poses=150, seed=11, payload=4.0, asymmetric=True)),
+                "joint1.npz": ("joint1", dict(seed=12)),
+                "joint1_4kg_asym.npz": ("joint1", dict(seed=12, payload=4.0, payload_com=PAYLOAD_COM))}
         runs.update({f"friction{j}.npz": ("friction", dict(joint=j, seed=20 + j)) for j in range(1, 7)})
         for name, (exp, kw) in runs.items():
             if not (d / name).exists():
                 io.save(experiment(exp, plant0, **kw), d / name)
                 print(f"  {name} ({time.time() - t0:.0f} s)", flush=True)
         cmd = [sys.executable, "-m", "urhrc", "identify", "--procedure", "paper", "--robot", "ur10",
-               "--static", str(d / "static.npz"), "--static-payload", str(d / "static_4kg.npz"),
-               "--joint1", str(d / "joint1.npz"), "--joint1-payload", str(d / "joint1_4kg.npz"),
+               "--static", str(d / "static.npz"), "--static-payload", str(d / "static_4kg_asym.npz"),
+               "--joint1", str(d / "joint1.npz"), "--joint1-payload", str(d / "joint1_4kg_asym.npz"),
                "--friction", *[str(d / f"friction{j}.npz") for j in range(1, 7)],
-               "--payload-mass", "4", "--payload-com", "0", "0", "0.05", "--memory-friction", "off",
+               "--payload-mass", "4", "--payload-com", *[str(x) for x in PAYLOAD_COM], "--memory-friction", "off",
                "--out", str(cache / "nominal_identified"), "--quiet"]
         print(" ".join(cmd), flush=True)
         subprocess.run(cmd, check=True, cwd=ROOT, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
-    sizing = _excitation(plant0, 999)
-    ctx = context(exact, sizing)
-    sigma = noise_floor(ctx.r)
-    manifest = {"seed": SEED, "sigma": sigma.tolist(), "cases": []}
+    size = sizing()
+    manifest = {"seed": SEED, "sigma": size[1].tolist(), "cases": []}
     order = list(range(len(CASES)) if cases is None else cases)
     for i in (order[::-1] if reverse else order):
-        effects = draw_effects(i, ctx, sigma)
-        plant, _ = _plant([e for e in effects if e.kind not in POST_HOC])
-        recs = {}
-        for tag, seed, center in (("A", 100 + i, None), ("B", 200 + i, CENTER_B), ("C", 300 + i, CENTER_C)):
-            f = cache / f"case{i:02d}_{tag}.npz"
-            if not f.exists():
-                dur = DURATION if tag == "A" else DURATION_BC
-                io.save(_post_hoc(_excitation(plant, seed, center, dur), effects, exact), f)
-            recs[tag] = str(f)
-        manifest["cases"].append({"index": i, "heldout": heldout(i), "effects": [e.describe() for e in effects],
-                                  "truth": [[e.kind, e.joint] for e in effects], "recordings": recs})
+        recs = {tag: cache / f"case{i:02d}_{tag}.npz" for tag in "ABC"}
+        missing = "".join(tag for tag, f in recs.items() if not f.exists())
+        if missing:
+            effects, ds = case_recordings(i, missing, size)
+            for tag in missing:
+                io.save(ds[tag], recs[tag])
+        else:
+            effects = draw_effects(i, *size)
+        entry = {"index": i, "heldout": heldout(i), "effects": [e.describe() for e in effects],
+                 "truth": [[e.kind, e.joint] for e in effects], "recordings": {k: str(v) for k, v in recs.items()}}
+        (cache / f"case{i:02d}.json").write_text(json.dumps(entry, indent=1))
+        manifest["cases"].append(entry)
         print(f"case {i:2d} {'held-out' if heldout(i) else 'tuning  '} "
               f"{', '.join(e.describe() for e in effects) or 'clean'} ({time.time() - t0:.0f} s)", flush=True)
     manifest["cases"].sort(key=lambda c: c["index"])
@@ -108,54 +108,76 @@ def _match(f, truth):
     return any(f.kind == k and (j < 0 or f.joint == j) for k, j in truth)
 
 
-def evaluate_case(c, models, datas, C):
-    """Diagnose one case: one recording, two recordings, and the add on the held-out one."""
+def evaluate_case(c, models, A, B, C):
+    """Diagnose one case: one recording and two (identified nominal), one (exact); ``--add`` of the
+    first finding (of two recordings, and of the exact nominal's one) scored on the held-out ``C``."""
     from urhrc.diagnose import add_effect, before_after, diagnose
-    out = {}
     truth = [tuple(x) for x in c["truth"]]
-    for mname, model in models.items():
-        r = {}
-        for tag, data in (("one", datas[0]), ("two", datas)):
-            t0 = time.perf_counter()
-            rep = diagnose(model, data, names=["A.npz", "B.npz"][:len(data) if isinstance(data, list) else 1])
-            dt = time.perf_counter() - t0
-            f = rep.findings[0] if rep.findings else None
-            r[tag] = {"first": None if f is None else f"{f.kind}@{'all' if f.joint < 0 else f.joint + 1}",
-                      "tied": None if f is None else bool(getattr(f, "tied", False)),
-                      "confidence": None if f is None else f.confidence,
-                      "right": bool(f is not None and _match(f, truth)), "n_findings": len(rep.findings),
-                      "findings": [x.sentence() for x in rep.findings], "seconds": round(dt, 2)}
-            if tag == "two" and f is not None:
-                m2 = add_effect(model, data, f)
-                ba = before_after(model, m2, C)
-                J = list(range(6)) if f.joint < 0 else [f.joint]
-                b = float(np.sqrt(np.mean(np.square(ba["rms_before"])[J])))
-                a = float(np.sqrt(np.mean(np.square(ba["rms_after"])[J])))
-                r["add"] = {"rms_before": b, "rms_after": a, "falls": bool(a < b)}
-        out[mname] = r
+    out = {}
+    for mname, tag in (("identified", "one"), ("identified", "two"), ("exact", "one")):
+        model = models[mname]
+        data = A if tag == "one" else [A, B]
+        t0 = time.perf_counter()
+        rep = diagnose(model, data, names=["A.npz"] if tag == "one" else ["A.npz", "B.npz"])
+        dt = time.perf_counter() - t0
+        f = rep.findings[0] if rep.findings else None
+        r = {"first": None if f is None else f.candidate.label(), "tied": bool(f is not None and f.tied),
+             "confidence": None if f is None else f.confidence, "right": bool(f is not None and _match(f, truth)),
+             "n_findings": len(rep.findings), "labels": [x.candidate.label() for x in rep.findings],
+             "text": rep.text(), "seconds": round(dt, 2), "refit_wins": bool(rep.lost)}
+        if f is not None and (tag == "two" or mname == "exact"):
+            m2 = add_effect(model, data, f)
+            ba = before_after(model, m2, C)
+            J = list(range(6)) if f.joint < 0 else [f.joint]
+            b = float(np.sqrt(np.mean(np.square(ba["rms_before"])[J])))
+            a = float(np.sqrt(np.mean(np.square(ba["rms_after"])[J])))
+            r["add"] = {"rms_before": b, "rms_after": a, "falls": bool(a < b), "joints": [j + 1 for j in J]}
+        out.setdefault(mname, {})[tag] = r
     return out
 
 
-def evaluate(cache: Path, part="all", write=False):
-    from urhrc import io
+def nominal_models(cache):
+    """The two nominals: ``identified`` (the paper's procedure, with the datasheet's rotor inertia,
+    which that procedure does not identify) and ``exact``."""
     from urhrc.model.store import load_model
-    man = json.loads((cache / "manifest.json").read_text())
-    models = {"identified": load_model(cache / "nominal_identified"), "exact": load_model(cache / "nominal_exact")}
-    res = []
-    for c in man["cases"]:
-        if part != "all" and heldout(c["index"]) != (part == "heldout"):
-            continue
-        A, B, C = (io.load(c["recordings"][k]) for k in "ABC")
-        r = evaluate_case(c, models, [A, B], C)
-        r["case"] = c
-        res.append(r)
-        line = " | ".join(f"{m}: one {r[m]['one']['first']}{'(tied)' if r[m]['one']['tied'] else ''} "
-                          f"{'OK' if r[m]['one']['right'] else '--'}, two {r[m]['two']['first']} "
-                          f"{'OK' if r[m]['two']['right'] else '--'}"
-                          + (f", add {r[m]['add']['rms_before']:.3f}->{r[m]['add']['rms_after']:.3f}" if "add" in r[m] else "")
-                          for m in models)
-        print(f"{c['index']:2d} {'H' if c['heldout'] else 'T'} {', '.join(c['effects']) or 'clean'}: {line}", flush=True)
-    (cache / f"results_{part}.json").write_text(json.dumps(res, indent=1))
+    from urhrc.sim.truth import ROTOR_ARMATURE
+    ident = load_model(cache / "nominal_identified")
+    return {"identified": ident.replace(armature=np.asarray(ROTOR_ARMATURE, float)),
+            "identified_bare": ident, "exact": load_model(cache / "nominal_exact")}
+
+
+def evaluate(cache: Path, part="all", write=False, wait=False):
+    from urhrc import io
+    models = nominal_models(cache)
+    done = set()
+    while True:
+        todo = [json.loads(f.read_text()) for f in sorted(cache.glob("case[0-9][0-9].json"))]
+        todo = [c for c in todo if c["index"] not in done and
+                (part == "all" or heldout(c["index"]) == (part == "heldout"))]
+        if not todo:
+            if wait and len(done) < sum(part == "all" or heldout(i) == (part == "heldout") for i in range(len(CASES))):
+                time.sleep(20)
+                continue
+            break
+        for c in todo:
+            done.add(c["index"])
+            f = cache / f"result{c['index']:02d}.json"
+            if f.exists():
+                continue
+            A, B, C = (io.load(c["recordings"][k]) for k in "ABC")
+            r = evaluate_case(c, models, A, B, C)
+            if not c["truth"]:                      # clean: the bare identified model too (no rotor inertia)
+                from urhrc.diagnose import diagnose
+                rep = diagnose(models["identified_bare"], A)
+                r["identified_bare"] = {"one": {"labels": [x.candidate.label() for x in rep.findings],
+                                                "text": rep.text()}}
+            r["case"] = c
+            f.write_text(json.dumps(r, indent=1))
+            print(f"{c['index']:2d} {'H' if c['heldout'] else 'T'} {', '.join(c['effects']) or 'clean'}: "
+                  + " | ".join(f"{m} {t}: {v['first']}{'(tied)' if v['tied'] else ''} {'OK' if v['right'] else '--'}"
+                               + (f" add {v['add']['rms_before']:.3f}->{v['add']['rms_after']:.3f}" if 'add' in v else '')
+                               for m in ("identified", "exact") for t, v in r[m].items()), flush=True)
+    res = [json.loads(f.read_text()) for f in sorted(cache.glob("result[0-9][0-9].json"))]
     print(summary(res))
     return res
 
@@ -168,15 +190,15 @@ def summary(res):
         clean = [r for r in rs if not r["case"]["truth"]]
         if not rs:
             continue
-        row = [f"{part}:"]
-        for m in ("identified", "exact"):
-            one = sum(r[m]["one"]["right"] for r in eff)
-            two = sum(r[m]["two"]["right"] for r in eff)
-            fp = sum(r[m]["one"]["n_findings"] > 0 or r[m]["two"]["n_findings"] > 0 for r in clean)
-            adds = [r[m]["add"]["falls"] for r in eff if r[m]["two"]["right"] and "add" in r[m]]
-            row.append(f"{m}: one {one}/{len(eff)}, two {two}/{len(eff)}, clean false {fp}/{len(clean)}, "
-                       f"add falls {sum(adds)}/{len(adds)}")
-        lines.append("  ".join(row))
+        io1 = sum(r["identified"]["one"]["right"] for r in eff)
+        io2 = sum(r["identified"]["two"]["right"] and not r["identified"]["two"]["tied"] for r in eff)
+        ex1 = sum(r["exact"]["one"]["right"] for r in eff)
+        fp = sum(any(v["n_findings"] for m in ("identified", "exact") for v in r[m].values()) for r in clean)
+        adds = [r[m][t]["add"]["falls"] for r in eff for m, t in (("identified", "two"), ("exact", "one"))
+                if r[m][t]["right"] and "add" in r[m][t]]
+        lines.append(f"{part}: identified one {io1}/{len(eff)}, identified two {io2}/{len(eff)}, exact one "
+                     f"{ex1}/{len(eff)}; clean with a finding {fp}/{len(clean)}; error on C falls after --add "
+                     f"{sum(adds)}/{len(adds)}")
     return "\n".join(lines)
 
 
@@ -186,15 +208,16 @@ def main(argv=None):
     ap.add_argument("--cache", type=Path, default=CACHE)
     ap.add_argument("--part", choices=("tune", "heldout", "all"), default="all")
     ap.add_argument("--write", action="store_true")
-    ap.add_argument("--reverse", action="store_true", help="generate: the cases last to first, no identification "
-                    "(a second process beside the first)")
+    ap.add_argument("--wait", action="store_true", help="evaluate: wait for cases still being generated")
+    ap.add_argument("--reverse", action="store_true", help="generate: the identification first, then the cases last to first "
+                    "(a second process beside one without it)")
     a = ap.parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)
     if a.what == "generate":
-        generate(a.cache, ident=not a.reverse, reverse=a.reverse)
+        generate(a.cache, ident=a.reverse, reverse=a.reverse)
     else:
-        evaluate(a.cache, a.part, a.write)
+        evaluate(a.cache, a.part, a.write, a.wait)
 
 
 if __name__ == "__main__":

@@ -163,13 +163,14 @@ def diagnose(model, data, effects=None, max_effects: int = 3, kinds=None, n_bloc
             warns.append(f"cannot tell {_n(f.kind)} on {f.where} from {f.runner_up} on these recordings; "
                          f"to tell them apart: {f.hint}")
     found = {f.candidate.label() for f in findings}
-    rejected, seen = [], set()
+    rejected, seen, rejected_labels = [], set(), []
     for st in steps:                                 # a rejected candidate is never a finding, nor listed twice
         for f in [f for f in st["fits"] if f.rejected and f.rejected[0][1] >= 0]:
             lab = f.candidate.label()
             if lab in found or lab in seen or len(rejected) >= 8:   # the 8 best-scoring rejected ones
                 continue
             seen.add(lab)
+            rejected_labels.append(lab)
             J = list(range(ctxs[0].n)) if f.candidate.joint < 0 else [f.candidate.joint]
             what = "; ".join(f"{nm} (joint {J[k] + 1}: RMS error {b:.3f} -> {a:.3f} A, noise {s:.3f} A)"
                              for (nm, k, b, a, s) in f.rejected)
@@ -196,7 +197,7 @@ def diagnose(model, data, effects=None, max_effects: int = 3, kinds=None, n_bloc
                   noise=cmp_["noise"], model_effects=[e.describe() for e in m.effects], data_info=info,
                   ctx=ctxs[0], steps=steps, transfer=transfer, rejected=rejected,
                   refit=[float(x) for x in steps[0]["refit"][0]] + [float(steps[0]["refit"][1])],
-                  lost=lost, unclear=unclear)
+                  lost=lost, unclear=unclear, rejected_candidates=rejected_labels)
 
 
 def _row(f, n):

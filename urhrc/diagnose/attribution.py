@@ -80,6 +80,18 @@ def eligible(f: Fit, transfer: bool = False) -> bool:
     return clear(f) and (f.beats_refit or not transfer)
 
 
+def own_kinds(robot, kinds=None):
+    """Kinds that are the model's own parameters, not a missing effect: eq. (23) (``sigmoid``) when
+    the model has eq. (23) friction. Fitting it again re-fits that friction (which the re-fit of the
+    model's own parameters covers); named, it would take the place of the viscous, Coulomb or
+    Stribeck term it imitates. Kept when ``kinds`` asks for it."""
+    if kinds is not None and "sigmoid" in kinds:
+        return ()
+    fr = robot.friction
+    has = np.any(np.abs(np.asarray(fr.a, float)) + np.abs(np.asarray(fr.S, float)) + np.abs(np.asarray(fr.b, float)) > 0)
+    return ("sigmoid",) if has else ()
+
+
 def rank(ctxs, rs, sigmas, us, kinds=None, exclude=(), refit=None, moving=None, cache=None):
     """All candidates fitted and sorted by held-out score (best first): list of :class:`Fit`.
 
@@ -139,6 +151,7 @@ def attribute(ctxs, sigmas, max_effects=3, kinds=None, n_blocks=5, names=None):
         ctxs, sigmas = [ctxs], [sigmas]
     us = units(ctxs, names, n_blocks)
     transfer = len(ctxs) > 1
+    own = own_kinds(ctxs[0].robot, kinds)
     moving = moving_joints(ctxs)
     rs = [c.r.copy() for c in ctxs]
     steps = []
@@ -148,7 +161,7 @@ def attribute(ctxs, sigmas, max_effects=3, kinds=None, n_blocks=5, names=None):
     for _ in range(max_effects):
         refit_held = {}
         refit = refit_gains(ctxs, rs, sigmas, us, cache, refit_held)
-        fits = [f for f in rank(ctxs, rs, sigmas, us, kinds, refit=refit, moving=moving, cache=cache)
+        fits = [f for f in rank(ctxs, rs, sigmas, us, kinds, exclude=own, refit=refit, moving=moving, cache=cache)
                 if f.candidate.label() not in taken]
         for f in fits:
             if f.candidate.label() in rejected and not f.rejected:

@@ -3,7 +3,7 @@
 The simulated robot is ``paper_truth(ur10(), seed=0)`` on :class:`urhrc.sim.Plant` (MuJoCo C,
 the UR-like servo and sensors of ``urhrc simulate``). Case ``i`` of :data:`CASES` plants one or
 two effects of the registry (every kind but ``sigmoid``, which is eq. (23) itself, in every
-model) in its truth, on several joints. Its recordings are excitation runs at 100 Hz
+model) in its truth, on several joints. Its recordings are excitation runs at 125 Hz (physics step 4 ms)
 (``urhrc.sim.experiments.experiment("excitation", ...)``): ``A`` (20 s) around the paper's home
 pose, ``B`` (10 s) around :data:`CENTER_B` (other poses), ``C`` (10 s) around :data:`CENTER_C`
 (held out: never diagnosed).
@@ -35,8 +35,8 @@ from .compare import context, noise_floor
 SEED = 2512
 CENTER_B = (0.8, -1.0, -1.0, -1.0, 0.9, 1.0)
 CENTER_C = (-0.8, -2.0, 1.0, -2.2, -0.9, -1.0)
-DURATION, RATE = 20.0, 100.0
-DURATION_BC = 10.0             # B and C: shorter (the plant runs ~1 ms per physics step on 2 cores)
+DURATION, RATE, DT = 20.0, 125.0, 0.004    # 125 Hz, physics at 4 ms: two steps a sample
+DURATION_BC = 10.0             # B and C: shorter (the plant costs ~1 ms a physics step on 2 cores)
 
 #: (kinds with 1-based joints; None for coupled kinds), fixed before any result was seen
 CASES = [
@@ -138,7 +138,7 @@ def exact_model():
 
 
 def _excitation(plant, seed, center=None, duration=DURATION):
-    return experiment("excitation", plant, duration=duration, rate=RATE, seed=seed, center=center)
+    return experiment("excitation", plant, duration=duration, rate=RATE, dt=DT, seed=seed, center=center)
 
 
 def _post_hoc(ds, effects, exact):

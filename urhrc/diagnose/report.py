@@ -170,6 +170,7 @@ class Report:
     refit: list = dataclasses.field(default_factory=list)      # held-out gain of re-fitting the model's own
                                                                 # parameters: per joint, then all joints
     lost: list = dataclasses.field(default_factory=list)       # messages: clear candidates the re-fit beat
+    rejected_candidates: list = dataclasses.field(default_factory=list)   # their labels ("armature@2")
     unclear: list = dataclasses.field(default_factory=list)    # the best candidates below the threshold
 
     @property
@@ -220,6 +221,7 @@ class Report:
     def to_dict(self) -> dict:
         return _clean({"verdict": self.verdict, "transfer_checked": self.transfer,
                        "findings": [f.to_dict() for f in self.findings], "rejected": list(self.rejected),
+                       "rejected_candidates": list(self.rejected_candidates),
                        "refit_wins": list(self.lost),
                        "warnings": list(self.warnings), "comparison": self.comparison,
                        "ranking": self.ranking, "noise": self.noise, "refit_gain": self.refit,
