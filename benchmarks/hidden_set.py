@@ -179,6 +179,8 @@ def evaluate(cache: Path, part="all", write=False, wait=False):
                                for m in ("identified", "exact") for t, v in r[m].items()), flush=True)
     res = [json.loads(f.read_text()) for f in sorted(cache.glob("result[0-9][0-9].json"))]
     print(summary(res))
+    if write:
+        write_doc(res)
     return res
 
 
@@ -200,6 +202,58 @@ def summary(res):
                      f"{ex1}/{len(eff)}; clean with a finding {fp}/{len(clean)}; error on C falls after --add "
                      f"{sum(adds)}/{len(adds)}")
     return "\n".join(lines)
+
+
+def markdown(res):
+    """The results as Markdown: the summary, the per-case table and the confusion matrix of kinds."""
+    rows = ["| case | part | planted | identified, one recording | identified, + B (other poses) | exact, one "
+            "| --add on C (not fitted on): RMS [A] on its joints, before -> after |",
+            "|---|---|---|---|---|---|---|"]
+    conf = {}
+    for r in res:
+        c = r["case"]
+        cell = lambda v: (f"{v['first'] or 'nothing'}{' (tied with re-fit)' if v['tied'] else ''}"   # noqa: E731
+                          f"{'' if v['right'] or not c['truth'] else ' ✗'}"
+                          + (" (re-fit wins)" if v.get("refit_wins") and not v["first"] else ""))
+        adds = []
+        for m, t in (("identified", "two"), ("exact", "one")):
+            v = r[m][t]
+            if "add" in v:
+                adds.append(f"{m}: {v['add']['rms_before']:.3f} -> {v['add']['rms_after']:.3f}")
+        planted = ", ".join(f"{k}@{'all' if j < 0 else j + 1}" for k, j in c["truth"]) or "clean"
+        rows.append(f"| {c['index']} | {'held-out' if c['heldout'] else 'tuning'} | {planted} | "
+                    f"{cell(r['identified']['one'])} | {cell(r['identified']['two'])} | {cell(r['exact']['one'])} | "
+                    f"{'; '.join(adds) or '-'} |")
+        for m, t in (("identified", "one"), ("identified", "two"), ("exact", "one")):
+            v = r[m][t]
+            true = "+".join(k for k, _ in c["truth"]) or "clean"
+            got = "nothing" if not v["first"] else v["first"].split("@")[0] + ("" if v["right"] or not c["truth"]
+                                                                               else " (wrong joint/kind)")
+            conf.setdefault((m, t), {}).setdefault(true, {}).setdefault(got, 0)
+            conf[(m, t)][true][got] += 1
+    out = ["```", summary(res), "```", "", *rows, ""]
+    out.append("Confusion (planted kind -> kind named first; joint checked too), per setting:")
+    out.append("")
+    for (m, t), d in conf.items():
+        off = [f"{k} -> {g} ({n})" for k, gs in sorted(d.items()) for g, n in gs.items() if g.split(" ")[0] != k.split("+")[0]
+               and not (g in k.split("+"))]
+        right = sum(n for k, gs in d.items() for g, n in gs.items() if g in k.split("+") or g == k)
+        out.append(f"- {m}, {'one recording' if t == 'one' else 'two recordings'}: {right} on the diagonal; "
+                   f"off it: {', '.join(off) or 'none'}")
+    bare = [r["identified_bare"]["one"]["labels"] for r in res if "identified_bare" in r]
+    if bare:
+        out.append(f"- clean recordings, the identified model *without* the datasheet's rotor inertia: findings "
+                   f"{bare} (the truth has rotor inertia 1.2/1.2/0.5/0.15/0.15/0.15 kg m^2, which the paper's "
+                   "procedure does not identify: there it is truly missing)")
+    return "\n".join(out)
+
+
+def write_doc(res, path=ROOT / "docs" / "diagnosis.md"):
+    text = path.read_text()
+    a, b = "<!-- hidden-set results -->", "<!-- /hidden-set results -->"
+    body = f"{a}\n{markdown(res)}\n{b}"
+    text = text[:text.index(a)] + body + text[text.index(b) + len(b):] if a in text else text.rstrip() + "\n\n" + body + "\n"
+    path.write_text(text)
 
 
 def main(argv=None):

@@ -11,8 +11,10 @@ A candidate *explains a clear part of the excess* (:func:`clear`) when it passes
 :mod:`.transfer` (no held-out recording made worse, significant against the effective number
 of held-out samples, at least :data:`~.transfer.MIN_EXPLAINED` of the error, revealed by the
 motion) and its held-out gain is at least :data:`CLEAR_SHARE` of the held-out error *above the
-noise* on its joints (the excess, ``sse0 - n_obs`` in noise units). Only then is it named;
-when none is, the answer is "nothing to add".
+noise* on its joints (the excess, ``sse0 - n_obs`` in noise units, or what re-fitting the model's
+own parameters takes out of it where that is more: a part of the error that is surely not
+noise, whatever the noise-floor estimate says). Only then is it named; when none is, the answer
+is "nothing to add".
 
 It is then weighed against re-fitting the model's own parameters on its joints (the same
 held-out scoring, :func:`.transfer.refit_gains`):
@@ -37,8 +39,9 @@ from .transfer import MIN_EXPLAINED, moving_joints, refit_gains, score, summary,
 AT_NOISE = 1.1           # the error must be above 1.1 x the noise floor somewhere
 #: a named effect explains at least this share of the held-out error above the noise on its joints.
 #: Half: it is then the main thing missing there (what is left is smaller than what it took out).
-#: On the identified nominals of docs/diagnosis.md's tuning part the best candidate on a clean
-#: recording took at most ~30 % of the (small) excess, a planted effect of 5-12 noise levels 85-100 %.
+#: A clean recording of an identified model (tests/diagnose/test_transfer.py): the best candidate
+#: (an armature correction) took 15 % of the error where re-fitting the model took 32 %; a planted
+#: effect of 5-12 noise levels takes 85-100 % (docs/diagnosis.md).
 CLEAR_SHARE = 0.5
 #: one recording: a candidate beats the re-fit only by more than this share of the excess (else tied)
 TIE_SHARE = 0.1
@@ -66,7 +69,7 @@ def fit_candidate_multi(c, ctxs, rs, sigmas, us, refit=None, moving=None, cache=
 def clear(f: Fit) -> bool:
     """Whether a candidate explains a clear part of the excess (see the module docstring)."""
     return (f.significant and f.explained >= MIN_EXPLAINED and not f.rejected and f.revealed
-            and f.gain_cv >= CLEAR_SHARE * f.excess)
+            and f.gain_cv >= CLEAR_SHARE * f.explainable)
 
 
 def tied(f: Fit) -> bool:

@@ -357,9 +357,14 @@ class Fit:
         return max(0.0, self.sse0 - self.n_obs)
 
     @property
+    def explainable(self):
+        """The part of the held-out error that is not noise: the excess, or the re-fit's gain if more."""
+        return max(self.excess, self.refit_gain)
+
+    @property
     def excess_explained(self):
-        """Share of that excess its held-out gain takes out."""
-        return self.gain_cv / self.excess if self.excess > 0 else 0.0
+        """Share of that part its held-out gain takes out."""
+        return self.gain_cv / self.explainable if self.explainable > 0 else 0.0
 
     @property
     def refit_explained(self):

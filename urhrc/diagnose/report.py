@@ -203,8 +203,9 @@ class Report:
                 lines.append(f"the error is above the noise (joint {worst + 1}: "
                              f"{self.comparison['rms_over_noise'][worst]:.1f} x the noise floor) but no named "
                              f"effect explains {100 * CLEAR_SHARE:.0f} % or more of the error above the noise on "
-                             "held-out data (then it would be the main thing missing): nothing to add; if the error "
-                             "matters, re-identify the model")
+                             "held-out data (then it would be the main thing missing; the part above the noise is at "
+                             "least what re-fitting the model's own parameters takes out): nothing to add; if the "
+                             "error matters, re-identify the model")
                 for msg in self.unclear:
                     lines.append(f"   best candidate: {msg}")
         for k, f in enumerate(self.findings):
