@@ -88,6 +88,15 @@ def effect_current(e: Effect, ctx, i_model=None):
         out[:, e.joint] = stateful_torque(e.kind, {k: np.asarray([float(np.asarray(v))])
                                                    for k, v in e.params.items()}, ctx, e.joint)[0] / ctx.K[e.joint]
         return out
+    if not t.coupled:                      # one jitted program per kind (as the grid bases)
+        j = e.joint
+        p = {k: np.full((1, 1), float(np.asarray(e.params.get(k, t.defaults[k])))) for k in t.param_names}
+        try:
+            out[:, j] = np.asarray(_generic_eval(e.kind)(p, ctx.inputs(j)._replace(robot=None), i_model[:, j],
+                                                         float(ctx.K[j])))[0]
+            return out
+        except Exception:                  # a kind whose function does not broadcast: sample by sample below
+            pass
     if t.stage == "torque":
         if t.coupled:
             import jax
