@@ -12,7 +12,7 @@ import numpy as np
 
 from ..model.effects import REGISTRY, Effect, make
 from ..model.store import load_model, save_model  # noqa: F401  (the model folder, re-exported)
-from .candidates import Candidate, effect_current, fit_candidate, polish
+from .candidates import BASES, Candidate, basis, effect_current, fit_candidate, polish, to_params
 from .compare import context, noise_floor
 
 
@@ -82,6 +82,12 @@ def fit_fixed(c: Candidate, ctxs, rs, sigma, fixed: dict) -> dict:
         e = make(c.kind, c.joint, **p)
         return np.concatenate([effect_current(e, cx)[:, J] for cx in ctxs])
     r = np.concatenate([x[:, J] for x in rs])
+    if c.kind in BASES and not fixed and not [k for k in (t.grid or {}) if k not in t.lin_params]:
+        # the kinds with a basis of their own (a spring as k q - k q0, a payload, a tilt) are linear in
+        # it: one least-squares solve over all recordings (the registry's q0 is no linear parameter)
+        A = np.concatenate([basis(c, cx, {})[0][:, J, :] * w[None, :, None] for cx in ctxs])
+        th = np.linalg.lstsq(A.reshape(-1, A.shape[-1]), (r * w).ravel(), rcond=None)[0]
+        return to_params(c, {}, th)
     best = None
     for combo in itertools.product(*grid.values()) if grid else [()]:
         base = dict(t.defaults, **dict(zip(grid, combo)), **fixed)
