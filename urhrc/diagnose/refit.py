@@ -13,7 +13,7 @@ import numpy as np
 from ..model.effects import REGISTRY, Effect, make
 from ..model.evaluate import link_regressor
 from ..model.store import load_model, save_model  # noqa: F401  (the model folder, re-exported)
-from .candidates import BASES, Candidate, basis, effect_current, fit_candidate, polish, to_params
+from .candidates import BASES, Candidate, basis, candidate_params, effect_current, fit_candidate, polish
 from .compare import context, noise_floor
 
 
@@ -88,7 +88,7 @@ def fit_fixed(c: Candidate, ctxs, rs, sigma, fixed: dict) -> dict:
         # it: one least-squares solve over all recordings (the registry's q0 is no linear parameter)
         A = np.concatenate([basis(c, cx, {})[0][:, J, :] * w[None, :, None] for cx in ctxs])
         th = np.linalg.lstsq(A.reshape(-1, A.shape[-1]), (r * w).ravel(), rcond=None)[0]
-        return to_params(c, {}, th)
+        return candidate_params(c, {}, th)
     best = None
     for combo in itertools.product(*grid.values()) if grid else [()]:
         base = dict(t.defaults, **dict(zip(grid, combo)), **fixed)
