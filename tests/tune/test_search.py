@@ -1,0 +1,89 @@
+"""The search (urhrc.tune.search) against planted truth, and the exact evaluator against urhrc detect.
+
+Planted truth: residual streams of two joints with bounded (uniform) noise of half-width ``a_i``
+and a static-friction offset held anywhere in the band ``[-B_i, B_i]`` (rows at both edges and
+inside), with slow ramps planted as pushes. With no baseline and no motion terms, the detector
+flags a contact-free tick exactly when ``|r_i| > th_i``, so the false-alarm time is 0 for
+``th_i >= a_i + B_i`` and positive below it; a ramp of slope ``s`` is seen ``th / s`` after its
+onset, so the objective (misses + median delay, false-alarm time <= max_false) is least at
+``th_i* = a_i + B_i`` in closed form. The search starts far from it and must land within 10 %.
+"""
+import numpy as np
+import jax
+import jax.numpy as jnp
+import pytest
+
+from urhrc.hrc.detection import detection_params
+from urhrc.tune import replay_eval as ev
+from urhrc.tune import search as S
+
+A = np.array([0.5, 0.3])        # noise half-width [N m]
+B = np.array([2.0, 1.0])        # friction band [N m]
+SLOPE = 4.0                     # ramp [N m / s]
+RATE = 200.0
+SPACE = (("th_on", "n", 0.3, 30.0, "log"),)
+
+
+def _streams(seed=0):
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / RATE
+    T = int(12.0 * RATE)
+    t = np.arange(T) * dt
+    offsets = [(B[0], B[1]), (-B[0], -B[1]), (B[0], -B[1]), (-B[0], B[1]), (0.3 * B[0], -0.5 * B[1]), (0.0, 0.0)]
+    rows, events = [], []
+    for k, c in enumerate(offsets):
+        r = rng.uniform(-1.0, 1.0, (T, 2)) * A + np.asarray(c)
+        evs = []
+        if k >= 4:                                   # pushes on the rows inside the band
+            for j, t0 in enumerate((3.0, 7.0)):
+                jj = j if k == 4 else 1 - j
+                on = (t >= t0) & (t < t0 + 2.0)
+                r[on, jj] += np.sign(c[jj] if c[jj] else 1.0) * SLOPE * (t[on] - t0)
+                evs.append({"t_start": t0, "t_end": t0 + 2.0})
+        rows.append(r)
+        events.append(evs)
+    return t, np.stack(rows), events
+
+
+def test_search_lands_on_the_planted_optimum():
+    t, r, events = _streams()
+    R, T, n = r.shape
+    rows = ev.make_rows([{"t": t, "q": np.zeros((T, n)), "qd": np.zeros((T, n)), "current": np.zeros((T, n)),
+                          "wrench": np.zeros((T, 6))} for _ in range(R)], events)
+    rows = jax.tree_util.tree_map(jnp.asarray, rows)
+    det0 = detection_params(th=(1.0, 1.0), n=2, norm_on=1e6, min_on=1e-6, min_off=1e-6, v_moving=1e6)
+
+    @jax.jit
+    def run(x):
+        v = S.values(x, 2, SPACE)
+        P = x.shape[0]
+        det = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (P,) + jnp.shape(a)), det0)
+        det = det._replace(th_on=v["th_on"], th_off=0.7 * v["th_on"])
+        c = ev.residual_flags(det, jnp.asarray(r), jnp.zeros_like(jnp.asarray(r)), 1.0 / RATE)
+        m = ev.pool([ev.score(jnp.pad(c, ((0, 0), (0, 0), (0, rows.t.shape[-1] - T))), rows)])
+        return m.n_events - m.detections, m.delay_median, m.row_false_alarm_time.max(-1)
+
+    def evaluate(x):
+        mis, d, fa = (np.asarray(a) for a in run(jnp.asarray(x)))
+        return {"misses": mis, "delay_median": d, "false_alarm_time": fa}
+
+    x0 = S.encode({"th_on": [8.0, 0.6]}, 2, SPACE)           # far: one too high, one too low
+    opts = S.SearchOptions(max_false=1e-4, generations=40, popsize=16, sigma=0.2, seed=0, x0=x0)
+    res = S.search(evaluate, 2, 4, opts)
+    best = np.asarray(S.values(jnp.asarray(res.x[res.best]), 2, SPACE)["th_on"])
+    truth = A + B
+    assert res.metrics["misses"][res.best] == 0
+    assert res.metrics["false_alarm_time"][res.best] <= 1e-4
+    np.testing.assert_array_less(np.abs(best / truth - 1.0), 0.10)
+    # the delay in closed form: a ramp from offset c crosses th at (th - |c|) / slope without noise,
+    # and no sooner than (th - |c| - a) / slope with it (the median of the four pushes)
+    c = {(4, 0): 0.3 * B[0], (4, 1): 0.5 * B[1], (5, 0): 0.0, (5, 1): 0.0}
+    hi = np.median([(best[j] - c[k, j]) / SLOPE for k, j in c])
+    lo = np.median([(best[j] - c[k, j] - A[j]) / SLOPE for k, j in c])
+    assert lo - 1e-9 <= res.metrics["delay_median"][res.best] <= hi + 2.0 / RATE
+    # the Pareto front holds the pick and trades false-alarm time for delay monotonically
+    front = S.pareto(res)
+    assert res.best in front or res.f[front].min() <= res.f[res.best]
+    fa = res.metrics["false_alarm_time"][front]
+    d = res.metrics["delay_median"][front]
+    assert np.all(np.diff(fa) >= 0) and np.all(np.diff(d) < 0)

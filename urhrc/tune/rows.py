@@ -1,0 +1,104 @@
+"""What the search sees of the real robot: its recordings as :class:`~urhrc.tune.replay_eval.Rows`.
+
+Issue 24 item 3 (b) and (c):
+
+* **(b) in the loss**: the contact-free entries of a recordings file (the ``urhrc regress
+  --recordings`` format, :mod:`urhrc.detect.gate`): every flag on them is a false alarm, and
+  into those at rest ``pushes`` pushes each are planted (:func:`urhrc.tune.realdata._pushes`:
+  :func:`urhrc.detect.synthetic.plant_push` with its after-release physics, the procedure by
+  which ``data/gains/ur10e_rest.json`` was chosen);
+* **(c) for the check only**: the labelled entries (``events``), never in the loss.
+
+Rows are grouped by padded length (a power of two times 1,024) so short rest recordings do not
+pay for the long moving ones.
+"""
+from __future__ import annotations
+
+import warnings
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..detect import core
+from .replay_eval import Rows, make_rows
+
+
+class RealRows(NamedTuple):
+    """Row groups of one model and rate.
+
+    Attributes:
+      groups: list of :class:`Rows`. names: per group, the recordings' names.
+      robot: the model (:class:`urhrc.Robot`) of the entries. rate: [Hz].
+      n_pushes: planted pushes. n_events: events (planted or labelled).
+      split: what went in (a JSON-able dict: names, planted pushes, seed, the file).
+    """
+
+    groups: list
+    names: list
+    robot: Any
+    rate: float
+    n_pushes: int
+    n_events: int
+    split: dict
+
+
+def _at_rest(a) -> bool:
+    return float(np.abs(np.asarray(a["qd"])).max()) < 0.005
+
+
+def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int = 0, block: int = 1024) -> RealRows:
+    """The contact-free entries of ``doc`` with planted pushes (``labelled=False``: the loss's rows) or
+    its labelled entries with their events (``labelled=True``: the check's rows).
+
+    Raises:
+      ValueError: no such entry, entries of several models or rates (one line, with the fix).
+    """
+    from .. import io
+    from ..io.events import read_events
+    from ..model.store import resolve_model
+    from .realdata import _pushes
+    entries = [e for e in doc["recordings"] if bool(e.get("events")) == labelled]
+    kind = "labelled" if labelled else "contact-free"
+    if not entries:
+        raise ValueError(f"{doc['path']}: no {kind} entry; fix: list {kind} recordings")
+    if len({e["robot"] for e in entries}) > 1:
+        raise ValueError(f"{doc['path']}: the {kind} entries name several models; fix: one robot's recordings")
+    robot = resolve_model(entries[0]["robot"])
+    rng = np.random.default_rng(seed)
+    items, rate, n_push, n_ev = [], None, 0, 0
+    for e in entries:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ds = io.load(e["recording"])
+        r = core.recording_rate(ds.t, None, name=f"'{e['recording']}'")
+        if rate is None:
+            rate = r
+        elif abs(r / rate - 1.0) > 0.05:
+            raise ValueError(f"{doc['path']}: '{e['name']}' is at {r:.4g} Hz, the others at {rate:.4g} Hz; "
+                             "fix: one rate per file")
+        a = {k: np.asarray(v) for k, v in core.dataset_arrays(ds).items()}
+        if labelled:
+            evs = read_events(e["events"])
+        elif pushes and _at_rest(a):
+            a, evs = _pushes(a, robot, pushes, rng)
+            n_push += len(evs)
+        else:
+            evs = []
+        n_ev += len(evs)
+        items.append((e["name"], a, evs))
+    by_len: dict = {}
+    for name, a, evs in items:
+        T = block
+        while T < len(a["t"]):
+            T *= 2
+        by_len.setdefault(T, []).append((name, a, evs))
+    groups, names = [], []
+    for T in sorted(by_len):
+        g = by_len[T]
+        groups.append(make_rows([x[1] for x in g], [x[2] for x in g], block=block))
+        names.append([x[0] for x in g])
+    split = {"file": doc["path"], "kind": kind, "recordings": [x[0] for x in items],
+             "planted_pushes": n_push, "pushes_per_rest_recording": pushes if not labelled else None,
+             "seed": seed if not labelled else None}
+    return RealRows(groups=groups, names=names, robot=robot, rate=float(rate), n_pushes=n_push, n_events=n_ev,
+                    split=split)

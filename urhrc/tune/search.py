@@ -1,0 +1,250 @@
+"""Population-based search (evosax CMA-ES) over the gains, on the exact metrics of the hard detector.
+
+Issue 24 item 2. A candidate is a point ``x`` of the unit cube of :data:`SPACE` (log-uniform
+between each entry's bounds; the off ratio linear); :func:`decode` makes it the residual gain
+``G`` (n,) and the detector's :class:`~urhrc.hrc.detection.DetectionParams`: the on
+thresholds ``th_on`` (n,) and ``norm_on``, and the rest and motion terms of
+:mod:`urhrc.hrc.detection` (``th_move`` and ``rest_band`` as a factor on the static friction
+band of the base gains, ``th_vel`` as a factor on its speed growth, ``base_rate``,
+``th_steady``, ``settle_time``, ``min_on``, ``min_off``, ``move_hold`` and the release ratio
+``th_off / th_on``).
+
+The objective is the user's (:func:`objective`): fewest misses, then the lowest median delay,
+subject to false-alarm time <= ``max_false`` on every recording of the loss (as ``urhrc tune
+--check`` and ``urhrc regress --recordings`` hold each recording to its bar; ``FA`` below is the
+largest per-recording false-alarm time):
+
+    f = misses + delay_median / 1 s + 10 relu(FA / max_false - 1)
+
+(a miss costs more than any delay below 1 s; twice the allowed false-alarm time costs 10
+misses). Every
+candidate evaluated is kept, so the Pareto front of median delay against false-alarm time
+(among the candidates with the fewest misses) comes from the same run (:func:`pareto`), and
+a different ``max_false`` picks another point of it without a new search (:func:`pick`).
+
+Pure given an ``evaluate(x (P, d)) -> dict of (P,)`` function; no files.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+#: (name, size ("n": one per joint), low, high, scale): the searched quantities
+SPACE = (
+    ("G", "n", 2.0, 120.0, "log"),
+    ("th_on", "n", 0.3, 30.0, "log"),
+    ("norm_on", 1, 1.0, 60.0, "log"),
+    ("move_scale", 1, 0.2, 4.0, "log"),     # th_move = move_scale x band
+    ("band_scale", 1, 0.2, 4.0, "log"),     # rest_band = band_scale x band
+    ("vel_scale", 1, 0.2, 4.0, "log"),      # th_vel = vel_scale x base th_vel
+    ("base_rate", 1, 0.1, 20.0, "log"),
+    ("th_steady", 1, 0.2, 8.0, "log"),
+    ("settle_time", 1, 0.02, 1.0, "log"),
+    ("min_on", 1, 0.005, 0.08, "log"),
+    ("min_off", 1, 0.005, 0.3, "log"),
+    ("move_hold", 1, 0.05, 2.0, "log"),
+    ("off_ratio", 1, 0.3, 0.95, "lin"),
+)
+
+#: named sensitivities: the --max-false each stands for (false-alarm time on the loss's rows)
+SENSITIVITY = {"high": 0.03, "medium": 0.015, "low": 0.005}
+
+
+def dims(n: int = 6, space=SPACE) -> int:
+    return sum(n if s == "n" else s for _, s, *_ in space)
+
+
+def _slices(n: int, space=SPACE):
+    out, k = {}, 0
+    for name, s, *_ in space:
+        m = n if s == "n" else s
+        out[name] = slice(k, k + m)
+        k += m
+    return out
+
+
+def values(x, n: int = 6, space=SPACE) -> dict:
+    """The quantities of a candidate ``x`` (..., d) in [0, 1] (clipped): name -> (..., size)."""
+    x = jnp.clip(x, 0.0, 1.0)
+    sl = _slices(n, space)
+    out = {}
+    for name, _, lo, hi, scale in space:
+        u = x[..., sl[name]]
+        out[name] = lo * (hi / lo) ** u if scale == "log" else lo + (hi - lo) * u
+    return out
+
+
+def encode(vals: dict, n: int = 6, space=SPACE) -> np.ndarray:
+    """The inverse of :func:`values` for one candidate (values outside the bounds are clipped)."""
+    parts = []
+    for name, s, lo, hi, scale in space:
+        v = np.broadcast_to(np.asarray(vals[name], float), (n if s == "n" else s,))
+        u = np.log(v / lo) / np.log(hi / lo) if scale == "log" else (v - lo) / (hi - lo)
+        parts.append(np.clip(u, 0.0, 1.0))
+    return np.concatenate(parts)
+
+
+def base_values(gains: dict, extra: dict) -> dict:
+    """The :data:`SPACE` quantities of a gains file (``extra``: its detector keys, filled in)."""
+    th = np.asarray(gains["th_on"], float)
+    return {"G": gains["G"], "th_on": th, "norm_on": gains["norm_on"], "move_scale": 1.0, "band_scale": 1.0,
+            "vel_scale": 1.0, "base_rate": max(extra.get("base_rate") or 0.0, 0.1),
+            "th_steady": float(np.max(extra.get("th_steady", 1.0))),
+            "settle_time": extra.get("settle_time") or 1.0, "min_on": gains["min_on"], "min_off": gains["min_off"],
+            "move_hold": extra.get("move_hold", 0.3),
+            "off_ratio": float(np.median(np.asarray(gains["th_off"], float) / th))}
+
+
+def decode(x, det0, band, vel, n: int = 6, space=SPACE):
+    """``(G (P, n), DetectionParams (P-batched))`` of candidates ``x`` (P, d).
+
+    ``det0``: the base :class:`~urhrc.hrc.detection.DetectionParams` (the fields not searched);
+    ``band`` (n,) the static friction band [N m]; ``vel`` (n,) the base speed growth [N m s/rad].
+    """
+    v = values(x, n, space)
+    P = x.shape[0]
+    b = lambda a: jnp.broadcast_to(jnp.asarray(a, x.dtype), (P,) + jnp.shape(a))  # noqa: E731
+    s = lambda a: a[..., 0]  # noqa: E731
+    det = jax.tree_util.tree_map(b, det0)
+    th = v["th_on"]
+    det = det._replace(th_on=th, th_off=s(v["off_ratio"])[:, None] * th, norm_on=s(v["norm_on"]),
+                       norm_off=s(v["off_ratio"]) * s(v["norm_on"]), min_on=s(v["min_on"]), min_off=s(v["min_off"]),
+                       th_move=v["move_scale"] * jnp.asarray(band, x.dtype), th_vel=v["vel_scale"] * jnp.asarray(vel, x.dtype),
+                       rest_band=v["band_scale"] * jnp.asarray(band, x.dtype), base_rate=s(v["base_rate"]),
+                       th_steady=jnp.broadcast_to(v["th_steady"], (P, n)), settle_time=s(v["settle_time"]),
+                       move_hold=s(v["move_hold"]))
+    return v["G"], det
+
+
+def gains_of(x, gains: dict, extra: dict, band, vel, n: int = 6, space=SPACE) -> dict:
+    """One candidate ``x`` (d,) as a gains dict (``gains`` and ``extra`` for the fields not searched)."""
+    v = {k: np.asarray(a) for k, a in values(jnp.asarray(x), n, space).items()}
+    r = lambda a, k=4: [float(f"{y:.{k}g}") for y in np.ravel(a)]  # noqa: E731
+    s = lambda a, k=4: float(f"{float(np.ravel(a)[0]):.{k}g}")  # noqa: E731
+    out = dict(gains)
+    out.update(extra)
+    ratio = s(v["off_ratio"])
+    out.update(G=r(v["G"]), th_on=r(v["th_on"]), th_off=r(ratio * np.asarray(r(v["th_on"]))), norm_on=s(v["norm_on"]),
+               norm_off=s(ratio * s(v["norm_on"])), min_on=s(v["min_on"]), min_off=s(v["min_off"]),
+               th_move=r(s(v["move_scale"]) * np.asarray(band)), th_vel=r(s(v["vel_scale"]) * np.asarray(vel)),
+               rest_band=r(s(v["band_scale"]) * np.asarray(band)), base_rate=s(v["base_rate"]),
+               th_steady=s(v["th_steady"]), settle_time=s(v["settle_time"]), move_hold=s(v["move_hold"]))
+    return out
+
+
+def objective(m: dict, n_events: int, max_false: float):
+    """The scalar to minimise per candidate (module docstring); ``m``: ``misses``, ``delay_median``
+    [s] (NaN: nothing detected), ``false_alarm_time`` (the largest per-recording fraction), each (P,)."""
+    misses = np.asarray(m["misses"], float)
+    d = np.asarray(m["delay_median"], float)
+    d = np.where(np.isfinite(d), d, 1.0)
+    fa = np.asarray(m["false_alarm_time"], float)
+    return misses + d + 10.0 * np.maximum(fa / max_false - 1.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchOptions:
+    """How to search.
+
+    Attributes:
+      max_false: the false-alarm time allowed on the loss's rows (fraction).
+      generations, popsize: CMA-ES generations and population. sigma: initial step (unit cube).
+      seed: of the search. strategy: an evosax algorithm name (``CMA_ES``, ``Sep_CMA_ES``, ...).
+      x0: start point (d,) in the unit cube (default the middle).
+    """
+
+    max_false: float = 0.01
+    generations: int = 40
+    popsize: int = 24
+    sigma: float = 0.15
+    seed: int = 0
+    strategy: str = "CMA_ES"
+    x0: Any = None
+
+
+class SearchResult(NamedTuple):
+    """Every candidate the search evaluated, and the pick.
+
+    Attributes:
+      x: (N, d) candidates. metrics: name -> (N,) arrays (``misses``, ``delay_median`` [s],
+      ``false_alarm_time``, ...). f: (N,) objective. best: index of the pick.
+      history: per generation, the best objective so far. wall_s: [s]. n_events: events of the loss.
+    """
+
+    x: np.ndarray
+    metrics: dict
+    f: np.ndarray
+    best: int
+    history: list
+    wall_s: float
+    n_events: int
+
+
+def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progress: Callable | None = None) -> SearchResult:
+    """Minimise :func:`objective` with an evosax strategy.
+
+    Args:
+      evaluate: ``x (P, d) in [0, 1] -> dict of (P,) numpy arrays`` (``misses``, ``delay_median``,
+        ``false_alarm_time`` at least): the exact scores of the loss's rows.
+      d: dimensions. n_events: events in the loss's rows. progress: ``f(gen, best_f, wall_s)``.
+    """
+    import evosax.algorithms as algos
+    t0 = time.perf_counter()
+    x0 = jnp.full((d,), 0.5) if opts.x0 is None else jnp.asarray(opts.x0, float)
+    es = getattr(algos, opts.strategy)(population_size=opts.popsize, solution=x0)
+    params = es.default_params
+    if hasattr(params, "std_init"):
+        params = params.replace(std_init=jnp.asarray(opts.sigma))
+    key = jax.random.key(opts.seed)
+    key, k0 = jax.random.split(key)
+    state = es.init(k0, x0, params)
+    xs, ms, fs, hist = [], [], [], []
+    # the start point itself is a candidate (the search never returns worse than it)
+    m0 = evaluate(np.asarray(x0)[None])
+    xs.append(np.asarray(x0)[None]), ms.append(m0), fs.append(objective(m0, n_events, opts.max_false))
+    for g in range(opts.generations):
+        key, ka, kt = jax.random.split(key, 3)
+        pop, state = es.ask(ka, state, params)
+        xp = np.clip(np.asarray(pop), 0.0, 1.0)
+        m = evaluate(xp)
+        f = objective(m, n_events, opts.max_false)
+        # the clipped point is what was scored; CMA-ES is told the score plus the distance outside
+        pen = np.sum((np.asarray(pop) - xp) ** 2, -1)
+        state, _ = es.tell(kt, pop, jnp.asarray(f + pen), state, params)
+        xs.append(xp), ms.append(m), fs.append(f)
+        hist.append(float(min(np.min(a) for a in fs)))
+        if progress is not None:
+            progress(g, hist[-1], time.perf_counter() - t0)
+    x = np.concatenate(xs)
+    metrics = {k: np.concatenate([np.asarray(mm[k]) for mm in ms]) for k in ms[0]}
+    f = np.concatenate(fs)
+    return SearchResult(x=x, metrics=metrics, f=f, best=int(np.argmin(f)), history=hist,
+                        wall_s=time.perf_counter() - t0, n_events=n_events)
+
+
+def pareto(res: SearchResult) -> np.ndarray:
+    """Indices of the candidates on the front of median delay against false-alarm time, among those
+    with the fewest misses, sorted by false-alarm time."""
+    m = res.metrics
+    mis = np.asarray(m["misses"])
+    ok = np.flatnonzero(mis == mis.min())
+    fa = np.asarray(m["false_alarm_time"])[ok]
+    d = np.asarray(m["delay_median"])[ok]
+    d = np.where(np.isfinite(d), d, np.inf)
+    order = np.lexsort((d, fa))
+    front, best = [], np.inf
+    for i in order:
+        if d[i] < best:
+            front.append(ok[i])
+            best = d[i]
+    return np.asarray(front, int)
+
+
+def pick(res: SearchResult, max_false: float) -> int:
+    """The candidate of the run for another ``max_false``: the least objective under it."""
+    return int(np.argmin(objective(res.metrics, res.n_events, max_false)))
