@@ -160,6 +160,18 @@ def main_tune(argv=None) -> int:
                    help="--check: the largest false-alarm time allowed per recording (fraction)")
     p.add_argument("--min-detection", type=positive(float, zero=True), default=1.0,
                    help="--check: the smallest detection rate allowed per labelled recording")
+    p.add_argument("--method", default="gradient", choices=["gradient", "search"],
+                   help="gradient: optax on the surrogate over simulated scenarios (+ --real); search: evosax CMA-ES "
+                        "on the exact scores of the recordings of --real (planted pushes), picked under --max-false "
+                        "on each of them (urhrc.tune.workflow.tune_gains)")
+    p.add_argument("--base", default=None, metavar="GAINS.json",
+                   help="--method search: the start gains with the detector's keys (default data/gains/ur10e_rest.json)")
+    p.add_argument("--sensitivity", default=None, choices=["high", "medium", "low"],
+                   help="--method search: a named --max-false (high 3 %%, medium 1.5 %%, low 0.5 %%)")
+    p.add_argument("--generations", type=positive(int), default=30, help="--method search: CMA-ES generations")
+    p.add_argument("--popsize", type=positive(int), default=24, help="--method search: candidates per generation")
+    p.add_argument("--front", default=None, metavar="DIR",
+                   help="--method search: write the Pareto front (front.md, front.png, candidates.npz) here")
     p.add_argument("--shard", action="store_true", help="shard the replay batch over all devices")
     p.add_argument("--out", default="gains.json")
     p.add_argument("--table", default=None, help="also write the comparison table (Markdown) here")
@@ -176,7 +188,77 @@ def main_tune(argv=None) -> int:
         return 2
     rep = Reporter("urhrc tune", quiet=a.no_progress)
     with rep:
+        if a.method == "search":
+            if not a.real:
+                print("urhrc tune: error: --method search needs --real RECORDINGS.json (the loss's recordings); "
+                      "fix: e.g. --real data/regress/recordings.json", file=sys.stderr)
+                return 2
+            return _tune_search(a, rep)
         return _tune(a, rep)
+
+
+def _tune_search(a, rep) -> int:
+    """``--method search``: :func:`urhrc.tune.workflow.tune_gains`, then print, write and check."""
+    with rep.stage("starting JAX"):
+        import jax
+        jax.config.update("jax_enable_x64", True)          # as urhrc detect runs the recordings
+        import numpy as np
+        from urhrc.io.gains import load as load_gains
+        from urhrc.tune.gains import save_gains
+        from urhrc.tune.workflow import TuneOptions, front_table, tune_gains
+    base_path = a.base or os.path.join(os.path.dirname(__file__), "..", "..", "data", "gains", "ur10e_rest.json")
+    try:
+        base = load_gains(base_path)
+        opts = TuneOptions(max_false=a.max_false, sensitivity=a.sensitivity, generations=a.generations,
+                           popsize=a.popsize, seed=a.seed, pushes=a.real_pushes)
+        bar = opts.bar()
+    except (ValueError, OSError) as exc:
+        print(f"urhrc tune: error: {exc}", file=sys.stderr)
+        return 2
+    rep.say(f"search: {a.generations} generations x {a.popsize} candidates, false-alarm time <= {100 * bar:g} % on "
+            f"each contact-free recording of {a.real}")
+    t0 = time.perf_counter()
+    with rep.stage("searching (the first generation compiles the replay)", done=False):
+        res = tune_gains(opts, a.real_doc, base, progress=lambda g, f, w: rep.say(
+            f"generation {g + 1}/{a.generations}: best objective {f:.4g}, {w:.0f} s"))
+    g = res.gains
+    g["metrics"]["tune_wall_s"] = time.perf_counter() - t0
+    bad = []
+    if a.check:
+        from urhrc.detect import gate
+        with rep.stage(f"checking the picked gains on the recordings of {a.check} (urhrc detect)"):
+            checked, bad = gate.check(a.check_doc, g, bar, a.min_detection)
+        g["metrics"]["check"] = {"file": a.check, "max_false": bar, "min_detection": a.min_detection,
+                                 "recordings": checked, "failed": bad}
+    save_gains(a.out, g)
+    print("\nPareto front (loss rows: contact-free recordings with planted pushes):\n" + front_table(res.front))
+    L = g["metrics"]["loss"]
+    print(f"\npick: {L['misses']:.0f} missed of {res.search.n_events}, median delay {1e3 * L['delay_median']:.0f} ms, "
+          f"worst recording {100 * L['false_alarm_time']:.2f} %, pooled {100 * L['pooled_false_alarm_time']:.2f} %")
+    if a.front:
+        from urhrc.report.tune import search_front_figure
+        os.makedirs(a.front, exist_ok=True)
+        with open(os.path.join(a.front, "front.md"), "w") as f:
+            f.write(front_table(res.front) + "\n")
+        m = res.search.metrics
+        np.savez_compressed(os.path.join(a.front, "candidates.npz"), x=res.search.x, f=res.search.f,
+                            **{k: np.asarray(v) for k, v in m.items()})
+        search_front_figure(m["false_alarm_time"], 1e3 * m["delay_median"], m["misses"], [r["index"] for r in res.front],
+                            res.search.best, os.path.join(a.front, "front.png"))
+    print(f"search {g['metrics']['tune_wall_s']:.1f} s ({len(res.search.f)} candidates); gains -> {a.out}")
+    if a.check:
+        for r in g["metrics"]["check"]["recordings"]:
+            det = "" if r.get("detection_rate") is None else (f"detected {r['detection_rate']:.2f}, delay median "
+                                                              f"{r['delay_median_ms'] or float('nan'):.0f} ms, ")
+            print(f"  {r['recording']}: {det}false-alarm time {100 * r['false_alarm_time']:.2f} %, "
+                  f"{r['false_episodes']:.0f} false episode(s)")
+        if bad:
+            for line in bad:
+                print(f"urhrc tune: WARNING: bar missed on a real recording: {line}", file=sys.stderr)
+            print(f"urhrc tune: the gains were written to {a.out}, but they miss {len(bad)} bar(s) of --check; exit 1",
+                  file=sys.stderr)
+            return 1
+    return 0
 
 
 def _tune(a, rep) -> int:

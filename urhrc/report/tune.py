@@ -12,7 +12,7 @@ from ..io.documents import jsonable
 from ..tune.sweep import pareto
 from ._mpl import pyplot
 
-__all__ = ["write_sweep", "pareto_figure"]
+__all__ = ["write_sweep", "pareto_figure", "search_front_figure"]
 
 
 def pareto_figure(P, front, detection_rate, names, path):
@@ -75,3 +75,32 @@ def write_sweep(results: list, out_dir: str, meta: dict | None = None) -> dict:
     except Exception as e:  # noqa: BLE001 - figures are optional
         paths["png"] = f"(no figure: {e})"
     return paths
+
+
+def search_front_figure(false_alarm, delay_ms, misses, front, pick, path, title="search: every candidate"):
+    """Median delay against false-alarm time for every candidate of a search
+    (:func:`urhrc.tune.search.search`), coloured by missed pushes, with the Pareto front and the pick.
+
+    Args:
+      false_alarm: (N,) false-alarm time (fraction; the worst recording's). delay_ms: (N,) [ms].
+      misses: (N,) missed events. front: indices of the front. pick: index of the pick.
+      path: the PNG written.
+    """
+    plt = pyplot()
+    fa, d = 100 * np.asarray(false_alarm, float), np.asarray(delay_ms, float)
+    front = np.asarray(front, int)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    sc = ax.scatter(np.maximum(fa, 1e-3), d, c=np.asarray(misses), cmap="viridis_r", s=8, alpha=0.6)
+    if front.size:
+        ax.plot(np.maximum(fa[front], 1e-3), d[front], "r-o", ms=4, lw=1.2, label="Pareto front (fewest misses)")
+    ax.plot([max(fa[pick], 1e-3)], [d[pick]], "k*", ms=14, label="pick")
+    fig.colorbar(sc, label="missed pushes")
+    ax.set_xscale("log")
+    ax.set_xlabel("false-alarm time, worst recording [%]")
+    ax.set_ylabel("detection delay, median [ms]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -7,4 +7,5 @@ from .optimize import tune, evaluate
 from .sweep import parse_grid, run_sweep, pareto
 from .regress import regress, make_baseline
 from .sharding import batch_mesh, shard_batch, initialize
+from .workflow import TuneOptions, TuneResult, tune_gains
 

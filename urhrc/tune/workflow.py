@@ -1,0 +1,155 @@
+"""``urhrc tune --method search`` as a library function: typed options in, a result object out.
+
+:func:`tune_gains` searches (:mod:`urhrc.tune.search`, evosax CMA-ES) over G, the on
+thresholds and the detector's rest and motion terms on the exact scores of the hard detector
+(:mod:`urhrc.tune.replay_eval`) over what the search sees (:mod:`urhrc.tune.rows`):
+
+* in the loss: the robot's own contact-free recordings of a recordings file, with pushes
+  planted into those at rest (issue 24 item 3 (b));
+* for the check only, never in the loss: the file's labelled recordings (item 3 (c)), scored
+  once, after the pick, by the same evaluator (and by ``urhrc detect`` in ``--check``).
+
+The split is written into the gains (``metrics.split``). Simulated scenarios (item 3 (a)) are
+not in this search yet: K_r and r_th (the admittance law, which these recordings cannot score)
+are copied from the base gains.
+
+>>> res = tune_gains(TuneOptions(max_false=0.01), doc, base)     # doc: urhrc.detect.gate.load(...)
+>>> res.gains["G"], res.front                                  # gains dict, Pareto front rows
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..detect import core
+from ..hrc.detection import DETECTION_GAINS, detection_params_from_gains
+from . import replay_eval as ev
+from . import search as S
+from .rows import real_rows
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneOptions:
+    """Options of :func:`tune_gains`.
+
+    Attributes:
+      max_false: false-alarm time allowed on each recording of the loss (fraction), or None with
+        ``sensitivity`` set. sensitivity: a name of :data:`urhrc.tune.search.SENSITIVITY`.
+      generations, popsize, sigma, seed, strategy: of the search (:class:`~urhrc.tune.search.SearchOptions`).
+      pushes: pushes planted per contact-free recording at rest. plant_seed: their seed.
+    """
+
+    max_false: float | None = 0.01
+    sensitivity: str | None = None
+    generations: int = 30
+    popsize: int = 24
+    sigma: float = 0.15
+    seed: int = 0
+    strategy: str = "CMA_ES"
+    pushes: int = 3
+    plant_seed: int = 0
+
+    def bar(self) -> float:
+        if self.sensitivity is not None:
+            if self.sensitivity not in S.SENSITIVITY:
+                raise ValueError(f"sensitivity {self.sensitivity!r}: expected one of {', '.join(S.SENSITIVITY)}")
+            return S.SENSITIVITY[self.sensitivity]
+        if self.max_false is None or not self.max_false > 0:
+            raise ValueError(f"max_false must be > 0, got {self.max_false!r}; fix: e.g. --max-false 0.01")
+        return float(self.max_false)
+
+
+class TuneResult(NamedTuple):
+    """What :func:`tune_gains` found.
+
+    Attributes:
+      gains: the picked gains (a gains dict, ``metrics`` filled in: loss rows, check rows, split).
+      search: :class:`~urhrc.tune.search.SearchResult` (every candidate). front: rows of the
+      Pareto front (dicts: false-alarm time, delay, misses, and whether it is the pick).
+      check: the check rows' scores of the pick (None without labelled recordings).
+      split: what the loss and the check saw.
+    """
+
+    gains: dict
+    search: Any
+    front: list
+    check: dict | None
+    split: dict
+
+
+def _metrics_dict(m: ev.Metrics) -> dict:
+    a = lambda x: np.asarray(x)  # noqa: E731
+    return {"misses": a(m.n_events - m.detections), "delay_median": a(m.delay_median), "delay_p95": a(m.delay_p95),
+            "false_alarm_time": a(m.row_false_alarm_time).max(-1), "pooled_false_alarm_time": a(m.false_alarm_time),
+            "false_episodes": a(m.false_episodes)}
+
+
+def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | None = None) -> TuneResult:
+    """Search the gains (module docstring).
+
+    Args:
+      opts: :class:`TuneOptions`. doc: a recordings file (:func:`urhrc.detect.gate.load`).
+      base: the start gains (a gains dict with the detector keys, e.g. ``ur10e_rest.json``): the
+        search starts there, and scales its static friction band (``th_move``) and speed growth
+        (``th_vel``).
+      progress: ``f(generation, best objective, wall s)``.
+    """
+    bar = opts.bar()
+    loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed)
+    try:
+        chk = real_rows(doc, labelled=True)
+    except ValueError:
+        chk = None
+    robot, gs, _ = core.resolve(loss.robot, base)
+    det0 = detection_params_from_gains(gs)
+    band = np.asarray(gs["th_move"], float)
+    vel = np.asarray(gs["th_vel"], float)
+    if not np.any(band > 0):
+        raise ValueError("base gains: 'th_move' is 0 on every joint; fix: start from gains with the static friction "
+                         "band (e.g. data/gains/ur10e_rest.json)")
+    groups = [jax.tree_util.tree_map(jnp.asarray, g) for g in loss.groups]
+
+    def scores(x, rows):
+        G, det = S.decode(jnp.asarray(x), det0, band, vel, robot.n)
+        return ev.evaluate(robot, (G, det), rows, rate=loss.rate, base=gs)
+
+    evaluate = lambda x: _metrics_dict(scores(x, groups))  # noqa: E731
+    x0 = S.encode(S.base_values(gs, gs), robot.n)
+    sopts = S.SearchOptions(max_false=bar, generations=opts.generations, popsize=opts.popsize, sigma=opts.sigma,
+                            seed=opts.seed, strategy=opts.strategy, x0=x0)
+    res = S.search(evaluate, S.dims(robot.n), loss.n_events, sopts, progress)
+    b = res.best
+    front = S.pareto(res)
+    rows = [{"false_alarm_time": float(res.metrics["false_alarm_time"][i]),
+             "pooled_false_alarm_time": float(res.metrics["pooled_false_alarm_time"][i]),
+             "delay_median_ms": float(1e3 * res.metrics["delay_median"][i]), "misses": int(res.metrics["misses"][i]),
+             "pick": bool(i == b), "index": int(i)} for i in front]
+    gains = S.gains_of(res.x[b], gs, {k: gs[k] for k in DETECTION_GAINS if k in gs}, band, vel, robot.n)
+    check = None
+    if chk is not None and chk.rate == loss.rate:
+        cm = _metrics_dict(ev.evaluate(robot, S.decode(jnp.asarray(res.x[b:b + 1]), det0, band, vel, robot.n),
+                                       [jax.tree_util.tree_map(jnp.asarray, g) for g in chk.groups], rate=loss.rate,
+                                       base=gs))
+        check = {k: float(v[0]) for k, v in cm.items()}
+    split = {"loss": loss.split, "check": None if chk is None else chk.split,
+             "note": "the check's recordings are scored once, after the pick; never in the loss"}
+    m = res.metrics
+    gains["metrics"] = {"loss": {k: float(v[b]) for k, v in m.items()}, "check_rows": check, "split": split,
+                        "search": {"strategy": opts.strategy, "generations": opts.generations,
+                                   "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
+                                   "max_false": bar, "evaluated": int(len(res.f)), "wall_s": res.wall_s}}
+    return TuneResult(gains=gains, search=res, front=rows, check=check, split=split)
+
+
+def front_table(rows: list) -> str:
+    """The Pareto front as Markdown (false-alarm time, delay, misses; the pick in bold)."""
+    out = ["| worst recording's false-alarm time | pooled | median delay [ms] | missed | |",
+           "|---:|---:|---:|---:|---|"]
+    for r in rows:
+        out.append(f"| {100 * r['false_alarm_time']:.2f} % | {100 * r['pooled_false_alarm_time']:.2f} % | "
+                   f"{r['delay_median_ms']:.0f} | {r['misses']} | {'**pick**' if r['pick'] else ''} |")
+    return "\n".join(out)
