@@ -31,20 +31,23 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
     import numpy as np
-    from urhrc.detect import core, gate
-    from urhrc.hrc.detection import detection_params_from_gains
+    from urhrc.detect import core
+    from urhrc.hrc.gains import step_params
     from urhrc.io.gains import load as load_gains
-    from urhrc.tune import replay_eval as ev, search as S
+    from urhrc.tune import gate, search as S
+    from urhrc.tune.evaluate import evaluate
     from urhrc.tune.rows import real_rows
+    from urhrc.tune.workflow import candidates
     print(f"{platform.node()} {os.cpu_count()} cpus, jax {jax.__version__} {jax.devices()}; load {os.getloadavg()}")
     doc = gate.load("data/regress/recordings.json")
     rr = real_rows(doc)
     g = load_gains("data/gains/ur10e_rest.json")
     robot, gs, _ = core.resolve(rr.robot, g)
-    det0 = detection_params_from_gains(gs)
+    p0 = step_params(gs)
+    det0 = p0.detection
     band, vel = np.asarray(gs["th_move"]), np.asarray(gs["th_vel"])
-    groups = [jax.tree_util.tree_map(jnp.asarray, x) for x in rr.groups]
-    ticks = int(sum(float(np.sum(np.asarray(x.w) > 0)) for x in rr.groups))
+    groups = rr.groups
+    ticks = int(sum(float(np.sum(np.asarray(x.mask))) for x in rr.groups))
     x0 = S.encode(S.base_values(gs, gs))
     rng = np.random.default_rng(0)
     print(f"loss rows: {sum(len(n) for n in rr.names)} recordings, {ticks} real ticks, {rr.n_events} planted pushes")
@@ -53,8 +56,8 @@ def main(argv=None):
 
         def run(x):
             G, det = S.decode(jnp.asarray(x), det0, band, vel)
-            m = ev.evaluate(robot, (G, det), groups, rate=rr.rate, base=gs)
-            return jax.block_until_ready(m.false_alarm_time)
+            ms = [evaluate(robot, candidates(p0, G, det), g_, rate=rr.rate, base=gs, admittance=False) for g_ in groups]
+            return jax.block_until_ready(ms[-1].false_alarm_fraction)
         t0 = time.perf_counter()
         run(x)
         comp = time.perf_counter() - t0

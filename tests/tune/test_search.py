@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from urhrc.hrc.detection import detection_params
-from urhrc.tune import replay_eval as ev
+from urhrc.hrc.detection import detection_init, detection_params, detection_update
+from urhrc.hrc.scoring import pool, score_row
 from urhrc.tune import search as S
 
 A = np.array([0.5, 0.3])        # noise half-width [N m]
@@ -45,12 +45,24 @@ def _streams(seed=0):
     return t, np.stack(rows), events
 
 
+def _flags(det, r, dt):
+    """The hard detector over residual streams r (R, T, n) for P-batched ``det``: contact (P, R, T)."""
+    def one(p, rr):
+        def body(s, x):
+            s, d = detection_update(s, x, jnp.zeros_like(x), jnp.asarray(dt, rr.dtype), p)
+            return s, d.contact
+        return jax.lax.scan(body, detection_init(rr.shape[-1], rr.dtype), rr)[1]
+    return jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))(det, r)
+
+
 def test_search_lands_on_the_planted_optimum():
     t, r, events = _streams()
     R, T, n = r.shape
-    rows = ev.make_rows([{"t": t, "q": np.zeros((T, n)), "qd": np.zeros((T, n)), "current": np.zeros((T, n)),
-                          "wrench": np.zeros((T, 6))} for _ in range(R)], events)
-    rows = jax.tree_util.tree_map(jnp.asarray, rows)
+    E = 2
+    ev_s = jnp.asarray([[e["t_start"] for e in evs] + [0.0] * (E - len(evs)) for evs in events])
+    ev_e = jnp.asarray([[e["t_end"] for e in evs] + [0.0] * (E - len(evs)) for evs in events])
+    ev_v = jnp.asarray([[True] * len(evs) + [False] * (E - len(evs)) for evs in events])
+    tt, mask = jnp.asarray(t), jnp.ones(T, bool)
     det0 = detection_params(th=(1.0, 1.0), n=2, norm_on=1e6, min_on=1e-6, min_off=1e-6, v_moving=1e6)
 
     @jax.jit
@@ -59,9 +71,13 @@ def test_search_lands_on_the_planted_optimum():
         P = x.shape[0]
         det = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (P,) + jnp.shape(a)), det0)
         det = det._replace(th_on=v["th_on"], th_off=0.7 * v["th_on"])
-        c = ev.residual_flags(det, jnp.asarray(r), jnp.zeros_like(jnp.asarray(r)), 1.0 / RATE)
-        m = ev.pool([ev.score(jnp.pad(c, ((0, 0), (0, 0), (0, rows.t.shape[-1] - T))), rows)])
-        return m.n_events - m.detections, m.delay_median, m.row_false_alarm_time.max(-1)
+        c = _flags(det, jnp.asarray(r), 1.0 / RATE)
+        sc = jax.vmap(jax.vmap(lambda cc, a, b, v: score_row(tt, mask, cc, jnp.zeros(T, jnp.int32), a, b,
+                                                             jnp.zeros(E, jnp.int32), v)),
+                      in_axes=(0, None, None, None))(c, ev_s, ev_e, ev_v)
+        m = pool(sc)
+        return (m.n_events - m.detections, m.delay_median_s,
+                jnp.max(sc.false_alarm_time / sc.time_without_event, -1))
 
     def evaluate(x):
         mis, d, fa = (np.asarray(a) for a in run(jnp.asarray(x)))

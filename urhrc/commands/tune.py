@@ -225,7 +225,7 @@ def _tune_search(a, rep) -> int:
     g["metrics"]["tune_wall_s"] = time.perf_counter() - t0
     bad = []
     if a.check:
-        from urhrc.detect import gate
+        from urhrc.tune import gate
         with rep.stage(f"checking the picked gains on the recordings of {a.check} (urhrc detect)"):
             checked, bad = gate.check(a.check_doc, g, bar, a.min_detection)
         g["metrics"]["check"] = {"file": a.check, "max_false": bar, "min_detection": a.min_detection,

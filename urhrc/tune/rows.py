@@ -1,4 +1,4 @@
-"""What the search sees of the real robot: its recordings as :class:`~urhrc.tune.replay_eval.Rows`.
+"""What the search sees of the real robot: its recordings as :class:`~urhrc.tune.evaluate.Rows`.
 
 Issue 24 item 3 (b) and (c):
 
@@ -9,7 +9,7 @@ Issue 24 item 3 (b) and (c):
   which ``data/gains/ur10e_rest.json`` was chosen);
 * **(c) for the check only**: the labelled entries (``events``), never in the loss.
 
-Rows are grouped by padded length (a power of two times 1,024) so short rest recordings do not
+Rows are grouped by length (up to a power of two times 1,024) so short rest recordings do not
 pay for the long moving ones.
 """
 from __future__ import annotations
@@ -20,14 +20,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ..detect import core
-from .replay_eval import Rows, make_rows
+from .evaluate import rows_from_recordings
 
 
 class RealRows(NamedTuple):
     """Row groups of one model and rate.
 
     Attributes:
-      groups: list of :class:`Rows`. names: per group, the recordings' names.
+      groups: list of :class:`~urhrc.tune.evaluate.Rows`. names: per group, the recordings' names.
       robot: the model (:class:`urhrc.Robot`) of the entries. rate: [Hz].
       n_pushes: planted pushes. n_events: events (planted or labelled).
       split: what went in (a JSON-able dict: names, planted pushes, seed, the file).
@@ -95,7 +95,7 @@ def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int =
     groups, names = [], []
     for T in sorted(by_len):
         g = by_len[T]
-        groups.append(make_rows([x[1] for x in g], [x[2] for x in g], block=block))
+        groups.append(rows_from_recordings([x[1] for x in g], [x[2] for x in g]))
         names.append([x[0] for x in g])
     split = {"file": doc["path"], "kind": kind, "recordings": [x[0] for x in items],
              "planted_pushes": n_push, "pushes_per_rest_recording": pushes if not labelled else None,

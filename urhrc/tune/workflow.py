@@ -2,7 +2,7 @@
 
 :func:`tune_gains` searches (:mod:`urhrc.tune.search`, evosax CMA-ES) over G, the on
 thresholds and the detector's rest and motion terms on the exact scores of the hard detector
-(:mod:`urhrc.tune.replay_eval`) over what the search sees (:mod:`urhrc.tune.rows`):
+(:func:`urhrc.tune.evaluate.evaluate`) over what the search sees (:mod:`urhrc.tune.rows`):
 
 * in the loss: the robot's own contact-free recordings of a recordings file, with pushes
   planted into those at rest (issue 24 item 3 (b));
@@ -19,6 +19,7 @@ are copied from the base gains.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -26,9 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..detect import core
-from ..hrc.detection import DETECTION_GAINS, detection_params_from_gains
-from . import replay_eval as ev
+from ..hrc.gains import DETECTION_GAINS, step_params
 from . import search as S
+from .evaluate import evaluate as exact
 from .rows import real_rows
 
 
@@ -81,11 +82,32 @@ class TuneResult(NamedTuple):
     split: dict
 
 
-def _metrics_dict(m: ev.Metrics) -> dict:
-    a = lambda x: np.asarray(x)  # noqa: E731
-    return {"misses": a(m.n_events - m.detections), "delay_median": a(m.delay_median), "delay_p95": a(m.delay_p95),
-            "false_alarm_time": a(m.row_false_alarm_time).max(-1), "pooled_false_alarm_time": a(m.false_alarm_time),
-            "false_episodes": a(m.false_episodes)}
+def pooled_scores(parts: list) -> dict:
+    """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
+    several row groups (same candidates): misses, median / p95 delay [s] over every event,
+    ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes."""
+    P = np.asarray(parts[0].detections).shape[0]
+    delays = np.concatenate([np.asarray(m.delays_s).reshape(P, -1) for m in parts], -1)
+    fa = np.concatenate([np.asarray(m.false_alarm_time_s) for m in parts], -1)
+    free = np.concatenate([np.asarray(m.time_without_event_s) for m in parts], -1)
+    n_ev = sum(int(np.asarray(m.n_events).reshape(-1)[0]) for m in parts)
+    det = np.sum(np.isfinite(delays), -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        med = np.nanmedian(delays, -1) if delays.shape[-1] else np.full(P, np.nan)
+        p95 = np.nanpercentile(delays, 95, axis=-1) if delays.shape[-1] else np.full(P, np.nan)
+    return {"misses": n_ev - det, "delay_median": med, "delay_p95": p95,
+            "false_alarm_time": np.max(fa / np.maximum(free, 1e-12), -1),
+            "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
+            "false_episodes": sum(np.asarray(m.false_episodes) for m in parts)}
+
+
+def candidates(p0, G, det):
+    """:class:`~urhrc.hrc.step.HRCParams` with a leading axis P: ``p0`` (unbatched) with the residual
+    gain ``G`` (P, n) and the detector ``det`` (P-batched) of :func:`urhrc.tune.search.decode`."""
+    P = G.shape[0]
+    pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x, G.dtype), (P,) + jnp.shape(x)), p0)
+    return pb._replace(residual=pb.residual._replace(gain=G), detection=det)
 
 
 def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | None = None) -> TuneResult:
@@ -105,19 +127,19 @@ def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | No
     except ValueError:
         chk = None
     robot, gs, _ = core.resolve(loss.robot, base)
-    det0 = detection_params_from_gains(gs)
+    p0 = step_params(gs, robot.n)
+    det0 = p0.detection
     band = np.asarray(gs["th_move"], float)
     vel = np.asarray(gs["th_vel"], float)
     if not np.any(band > 0):
         raise ValueError("base gains: 'th_move' is 0 on every joint; fix: start from gains with the static friction "
                          "band (e.g. data/gains/ur10e_rest.json)")
-    groups = [jax.tree_util.tree_map(jnp.asarray, g) for g in loss.groups]
+    def scores(x, groups):
+        G, det = S.decode(jnp.asarray(x, jnp.zeros(()).dtype), det0, band, vel, robot.n)
+        pb = candidates(p0, G, det)
+        return pooled_scores([exact(robot, pb, g, rate=loss.rate, base=gs, admittance=False) for g in groups])
 
-    def scores(x, rows):
-        G, det = S.decode(jnp.asarray(x), det0, band, vel, robot.n)
-        return ev.evaluate(robot, (G, det), rows, rate=loss.rate, base=gs)
-
-    evaluate = lambda x: _metrics_dict(scores(x, groups))  # noqa: E731
+    evaluate = lambda x: scores(x, loss.groups)  # noqa: E731
     x0 = S.encode(S.base_values(gs, gs), robot.n)
     sopts = S.SearchOptions(max_false=bar, generations=opts.generations, popsize=opts.popsize, sigma=opts.sigma,
                             seed=opts.seed, strategy=opts.strategy, x0=x0)
@@ -131,9 +153,7 @@ def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | No
     gains = S.gains_of(res.x[b], gs, {k: gs[k] for k in DETECTION_GAINS if k in gs}, band, vel, robot.n)
     check = None
     if chk is not None and chk.rate == loss.rate:
-        cm = _metrics_dict(ev.evaluate(robot, S.decode(jnp.asarray(res.x[b:b + 1]), det0, band, vel, robot.n),
-                                       [jax.tree_util.tree_map(jnp.asarray, g) for g in chk.groups], rate=loss.rate,
-                                       base=gs))
+        cm = scores(res.x[b:b + 1], chk.groups)
         check = {k: float(v[0]) for k, v in cm.items()}
     split = {"loss": loss.split, "check": None if chk is None else chk.split,
              "note": "the check's recordings are scored once, after the pick; never in the loss"}
