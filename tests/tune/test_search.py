@@ -103,3 +103,17 @@ def test_search_lands_on_the_planted_optimum():
     fa = res.metrics["false_alarm_time"][front]
     d = res.metrics["delay_median"][front]
     assert np.all(np.diff(fa) >= 0) and np.all(np.diff(d) < 0)
+
+
+def test_encode_is_the_inverse_of_values():
+    vals = {name: (np.linspace(1.1, 1.6, 6) * lo if s == "n" else 1.3 * lo) if scale == "log" else 0.5
+            for name, s, lo, hi, scale in S.SPACE}
+    back = S.values(jnp.asarray(S.encode(vals)))
+    for name, s, lo, hi, scale in S.SPACE:
+        np.testing.assert_allclose(np.asarray(back[name]), np.broadcast_to(vals[name], np.shape(back[name])), rtol=1e-6)
+
+
+def test_search_command_needs_the_loss_recordings(capsys):
+    from urhrc.commands.tune import main_tune
+    assert main_tune(["--method", "search"]) == 2
+    assert "--method search needs --real" in capsys.readouterr().err
