@@ -249,7 +249,7 @@ def _tune_search(a, rep) -> int:
     if a.check:
         for r in g["metrics"]["check"]["recordings"]:
             det = "" if r.get("detection_rate") is None else (f"detected {r['detection_rate']:.2f}, delay median "
-                                                              f"{r['delay_median_ms'] or float('nan'):.0f} ms, ")
+                                                              f"{float('nan') if r['delay_median_ms'] is None else r['delay_median_ms']:.0f} ms, ")
             print(f"  {r['recording']}: {det}false-alarm time {100 * r['false_alarm_time']:.2f} %, "
                   f"{r['false_episodes']:.0f} false episode(s)")
         if bad:
@@ -347,7 +347,7 @@ def _tune(a, rep) -> int:
         print(f"\ntuned gains on the recordings of {a.check} (urhrc detect):")
         for r in gains["metrics"]["check"]["recordings"]:
             det = "" if r.get("detection_rate") is None else (f"detected {r['detection_rate']:.2f}, delay median "
-                                                              f"{r['delay_median_ms'] or float('nan'):.0f} ms, ")
+                                                              f"{float('nan') if r['delay_median_ms'] is None else r['delay_median_ms']:.0f} ms, ")
             print(f"  {r['recording']}: {det}false-alarm time {100 * r['false_alarm_time']:.2f} %, "
                   f"{r['false_episodes']:.0f} false episode(s)")
         for line in bad:
