@@ -205,7 +205,8 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
     state = es.init(k0, x0, params)
     xs, ms, fs, hist = [], [], [], []
     # the start point itself is a candidate (the search never returns worse than it)
-    m0 = evaluate(np.asarray(x0)[None])
+    # (scored in a population-sized batch: one compiled program serves every call)
+    m0 = {k: np.asarray(v)[:1] for k, v in evaluate(np.repeat(np.asarray(x0)[None], opts.popsize, 0)).items()}
     xs.append(np.asarray(x0)[None]), ms.append(m0), fs.append(objective(m0, n_events, opts.max_false))
     for g in range(opts.generations):
         key, ka, kt = jax.random.split(key, 3)
