@@ -5,7 +5,7 @@ Issue 24 item 3 (b) and (c):
 * **(b) in the loss**: the contact-free entries of a recordings file (the ``urhrc regress
   --recordings`` format, :mod:`urhrc.detect.gate`): every flag on them is a false alarm, and
   into those at rest ``pushes`` pushes each are planted (:func:`urhrc.tune.realdata._pushes`:
-  :func:`urhrc.detect.synthetic.plant_push` with its after-release physics, the procedure by
+  :func:`urhrc.sim.recordings.plant_push` with its after-release physics, the procedure by
   which ``data/gains/ur10e_rest.json`` was chosen);
 * **(c) for the check only**: the labelled entries (``events``), never in the loss.
 
