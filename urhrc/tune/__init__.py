@@ -9,4 +9,5 @@ from . import evaluate  # the module: urhrc.tune.evaluate.evaluate (exact, P x R
 from .sweep import parse_grid, run_sweep, pareto
 from .regress import regress, make_baseline
 from .sharding import batch_mesh, shard_batch, initialize
+from .workflow import TuneOptions, TuneResult, tune_gains
 
