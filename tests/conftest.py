@@ -38,6 +38,29 @@ def x64():
     jax.config.update("jax_enable_x64", old)
 
 
+#: the test files that take longest (CPU seconds, slowest first; measured with --durations=0 and
+#: the per-test CPU time, docs in README "Tests"). pytest-xdist (``--dist loadfile
+#: --no-loadscope-reorder``) hands files out in collection order, so these are collected first and
+#: the two workers finish together instead of one worker starting a long file last.
+LONGEST_FIRST = (
+    "tests/e2e/test_chain.py",
+    "tests/model/test_dynamics.py",
+    "tests/hrc/test_one_model.py",
+    "tests/identify/test_paper.py",
+    "tests/runtime/test_runtime.py",
+    "tests/sim/test_plant.py",
+    "tests/diagnose/test_transfer.py",
+    "tests/detect/test_gate.py",
+    "tests/diagnose/test_diagnose.py",
+    "tests/detect/test_core.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {f: i for i, f in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))   # stable: file order otherwise
+
+
 def pytest_unconfigure(config):
     if _OWN_CACHE is not None and not os.environ.get("PYTEST_XDIST_WORKER"):
         shutil.rmtree(_OWN_CACHE, ignore_errors=True)

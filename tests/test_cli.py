@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from urhrc.cli import compilation_cache_dir
 
 
@@ -24,6 +26,7 @@ def _demo(tmp_path, **extra):
     assert r.returncode == 0, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_a_command_fills_the_cache_unless_told_not_to(tmp_path):
     on, off = tmp_path / "on", tmp_path / "off"
     on.mkdir()

@@ -20,6 +20,8 @@ import pytest
 from urhrc import io
 from urhrc.runtime import safety as sf
 
+pytestmark = pytest.mark.slow       # urhrc run/demo as subprocesses, compiling without the shared cache
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

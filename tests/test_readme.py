@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow       # each snippet in a fresh interpreter: imports jax and compiles its programs
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 with open(os.path.join(REPO, "README.md"), encoding="utf-8") as fh:
     BLOCKS = re.findall(r"```python\n(.*?)```", fh.read(), re.S)

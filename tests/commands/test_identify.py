@@ -53,6 +53,7 @@ def _run(argv, capsys):
     return rc, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_classify_by_motion(recordings):
     assert classify(io.load(recordings["exc"]))[0] == "excitation"
     assert classify(io.load(recordings["static"])) == ("static", ())
@@ -62,6 +63,7 @@ def test_classify_by_motion(recordings):
     assert classify(one) == ("single", (2,))
 
 
+@pytest.mark.slow
 def test_full_identification_recovers_gains(recordings, truth, tmp_path, capsys):
     out = tmp_path / "m"
     rc, so, err = _run([recordings["exc"], "--payload", recordings["exc_load"], "--payload-mass", str(PAYLOAD),
@@ -92,6 +94,7 @@ def test_full_identification_recovers_gains(recordings, truth, tmp_path, capsys)
     assert "Procedure: full" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_paper_procedure_from_static_pairs(recordings, truth, tmp_path, capsys):
     out = tmp_path / "p"
     rc, so, err = _run([recordings["static"], "--payload", recordings["static_load"], "--payload-mass",
@@ -110,6 +113,7 @@ def test_paper_procedure_from_static_pairs(recordings, truth, tmp_path, capsys):
     assert K[0] == urhrc.ur10().drive_gain[0]
 
 
+@pytest.mark.slow
 def test_sanity_warning_on_wrong_payload_mass(recordings, tmp_path, capsys):
     # a payload mass 10x off makes gains 10x off: the command must say so, and --strict fail
     out = tmp_path / "w"

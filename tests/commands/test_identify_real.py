@@ -20,6 +20,7 @@ FIT = ROOT / "identification" / "ur-20_02_19_14harm50sec.csv"
 pytestmark = pytest.mark.skipif(
     not FIT.exists(),
     reason=f"real UR10e data not found under {ROOT} (set URHRC_DATA to the folder holding ur10e-real/)")
+pytestmark = [pytestmark, pytest.mark.slow]      # the real logs at full size
 
 PAYLOAD = 2.805        # [kg]
 # the light command on the held-out 15-harmonic run, joints moving (|qd| > 0.05 rad/s): RMS current

@@ -226,6 +226,7 @@ def _gravity_current(robot, q):
 
 
 # ------------------------------------------------------------------ planted pushes (model-made)
+@pytest.mark.slow
 @pytest.mark.parametrize("after_effects", [False, True])
 def test_planted_push_detected_with_link_and_delay(robot, after_effects):
     a = at_rest(robot)
@@ -240,6 +241,7 @@ def test_planted_push_detected_with_link_and_delay(robot, after_effects):
     assert m["false_alarm_fraction"] <= 0.02 and m["false_episodes"] == 0
 
 
+@pytest.mark.slow
 def test_no_contact_no_alarm(robot):
     a = at_rest(robot, noise=0.06, seed=3)
     for g in ({}, _gains_file()):
@@ -251,6 +253,7 @@ def test_no_contact_no_alarm(robot):
 needs_real = pytest.mark.skipif(not PUSH.exists(), reason=f"real UR10e data not found at {PUSH} (set URHRC_DATA)")
 
 
+@pytest.mark.slow
 @needs_real
 def test_push_pose_1_targets_with_rest_gains():
     with warnings.catch_warnings():
@@ -273,6 +276,7 @@ def _cli(args, capsys):
     return code, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_cli(tmp_path, capsys, robot):
     a = at_rest(robot)
     a, ev = plant_push(a, robot, 5.0, 3, [-0.25, 0.0, 0.05], [0.0, 25.0, -40.0])

@@ -15,6 +15,8 @@ from urhrc import io
 from urhrc.detect import score
 from urhrc.detect.synthetic import plant_push
 
+pytestmark = pytest.mark.slow       # the recordings gate and tune --real: several compiled scans
+
 
 @pytest.fixture(scope="module")
 def robot():

@@ -10,6 +10,8 @@ from urhrc.diagnose.candidates import effect_current
 from urhrc.diagnose.compare import context
 from urhrc.model.effects import REGISTRY, EffectType, make, register
 
+pytestmark = pytest.mark.slow       # every test runs a diagnosis (fits compile per effect set)
+
 SEEDS = range(100, 120)          # 20 single-effect cases
 
 

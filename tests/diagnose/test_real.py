@@ -29,6 +29,7 @@ KINDS = ("coulomb", "stribeck", "spring", "cogging", "current_offset", "armature
 pytestmark = pytest.mark.skipif(not (ROOT / FIT).exists(),
                                 reason=f"real UR10e data not found at {ROOT} (set URHRC_DATA to the folder "
                                        "holding ur10e-real; see its README.md)")
+pytestmark = [pytestmark, pytest.mark.slow]      # the real logs at full size
 
 
 def _load(rel, stride):

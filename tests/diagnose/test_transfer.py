@@ -22,6 +22,8 @@ from urhrc.identify.synthetic import simulate
 from urhrc.model.effects import make
 from urhrc.sim.truth import paper_truth
 
+pytestmark = pytest.mark.slow       # identification and diagnosis kernels compile per effect set
+
 TRUTH = paper_truth()
 
 

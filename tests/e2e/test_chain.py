@@ -26,6 +26,8 @@ from urhrc import io
 from urhrc.cli import main
 from urhrc.tune import gains as gm
 
+pytestmark = pytest.mark.slow       # the README chain by CLI, six commands, each compiling its programs
+
 EFFECT = "memory_friction:joint=2,fh=0.6,delta=0.002"
 
 

@@ -130,6 +130,7 @@ def test_every_kind_is_visible_or_refused(kind):
     assert d > 0.005, (kind, d)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["stribeck", "memory_friction", "gain_error", "payload"])
 def test_one_kind_in_the_residual(kind):
     """The residual of eq. (3) converges to the unexplained torque: with the kind in the step's
@@ -161,6 +162,7 @@ def _all_residual_kinds():
     return out
 
 
+@pytest.mark.slow
 def test_exported_step_carries_every_kind(tmp_path):
     """One model with every kind the residual applies: the exported step lists them all (its hash
     covers them), the loaded step equals the in-process flat step bit for bit, and its residual
@@ -206,6 +208,7 @@ def test_exported_step_carries_every_kind(tmp_path):
             export_step(base.with_effects(_effect(kind)), None, 500.0)
 
 
+@pytest.mark.slow
 def test_hrc_step_calls_the_given_pieces():
     """hrc_step composes what it is given: a custom detector's and observer's own update are used."""
     from urhrc.hrc.detection import Detector

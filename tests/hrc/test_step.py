@@ -15,6 +15,8 @@ from urhrc.hrc import (admittance, contact_detector, ft_calibration, hrc_step,  
                        residual_observer)
 from urhrc.model.kinematics import flange_pose, frame_poses  # noqa: E402
 
+pytestmark = pytest.mark.slow       # closed loop of the composed step on the MuJoCo harness, vmap and grad
+
 
 @pytest.fixture(scope="module")
 def setup():

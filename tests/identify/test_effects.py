@@ -28,6 +28,8 @@ from urhrc.commands.identify import main_identify
 from urhrc.model.effects import make
 from urhrc.model.store import load_provenance
 
+pytestmark = pytest.mark.slow       # two MuJoCo recordings and two full identifications
+
 FS, VS = 6.0, 0.2           # planted Stribeck on joint 3: [N m], [rad/s]
 K, Q0 = 15.0, 0.3           # planted spring on joint 3: [N m/rad], [rad]
 PAYLOAD = 4.0               # [kg]

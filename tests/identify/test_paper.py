@@ -176,6 +176,7 @@ def test_lm_vs_nm_direct():
     assert np.allclose(lm.theta[0, :3], th[:3], atol=0.05)
 
 
+@pytest.mark.slow
 def test_full_identification(truth):
     from urhrc.identify import Experiment, identify_full
     from urhrc.identify.excitation import FourierTrajectory
@@ -216,6 +217,7 @@ def test_excitation_design_improves_conditioning():
     assert np.all(np.abs(qdd) <= np.asarray(nom.qdd_max) * 1.01)
 
 
+@pytest.mark.slow
 def test_cli(tmp_path, truth):
     from urhrc import io
     from urhrc.identify import main_identify

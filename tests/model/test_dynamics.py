@@ -112,6 +112,7 @@ def test_against_pinocchio(case, fns, key, fn, args):
     assert _per_state(got, case["ref"][key]) < TOL, (case["name"], key)
 
 
+@pytest.mark.slow
 def test_coriolis_transpose_and_terms(case, fns):
     r, q, qd = case["robot"], case["q"], case["qd"]
     CTqd_ref = np.einsum("sji,sj->si", case["ref"]["C"], qd)
@@ -148,6 +149,7 @@ def test_identities(case, fns):
     assert _per_state(fns["Cqd"](r, q, qd), h) < TOL
 
 
+@pytest.mark.slow
 def test_forward_dynamics_and_currents(case, fns):
     base, q, qd, qdd = case["robot"], case["q"], case["qd"], case["qdd"]
     fr = urhrc.Friction(a=np.array([0.3, 0.25, 0.2, 0.1, 0.1, 0.08]), b=np.array([0.1, -0.2, 0.05, 0.0, 0.02, -0.01]),
@@ -307,6 +309,7 @@ def test_urdf_not_a_6r_arm(tmp_path, j2type, msg):
 
 # ---------------------------------------------------------------------------------- float32
 
+@pytest.mark.slow
 def test_float32_jit_vmap_grad(fns):
     r64 = ROBOTS["ur10_payload"]
     r32 = r64.astype(jnp.float32)
@@ -340,6 +343,7 @@ def test_float32_jit_vmap_grad(fns):
 
 # ---------------------------------------------------------------------------------- closed forms
 
+@pytest.mark.slow
 def test_closed_forms_differentiate_wrt_robot_and_params(fns):
     """grad w.r.t. a traced robot's inertials and w.r.t. params= against central differences."""
     r = ROBOTS["ur10_payload"]

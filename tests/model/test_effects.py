@@ -271,6 +271,7 @@ def _pinocchio_rnea(loaded, effs):
     return lambda q, qd, qdd: np.array([pin.rnea(m, d, a, b, c).copy() for a, b, c in zip(q, qd, qdd)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("group", list(GROUPS))
 def test_kinds_through_the_plant(group):
     """The current minus eq. (24) of the rigid loaded robot (rigid kinds put in by the reference's

@@ -45,6 +45,7 @@ def _within_limits(cmd, safety, dt):
 
 
 # ------------------------------------------------------------------------------------ sim
+@pytest.mark.slow
 def test_sim_loop_polishing_and_push_and_replay(sim_step, tmp_path):
     """Polishing: position within 1 mm, no reorientation; push: > 10 deg with position within 5 mm;
     the logged residual is the eq. (3) first-order response of the plant's true contact torque,
@@ -135,6 +136,7 @@ def test_sim_backend_is_the_library_plant():
 
 
 # ------------------------------------------------------------------------------------ export
+@pytest.mark.slow
 def test_export_bit_identical_and_refusals(sim_step, tmp_path):
     st, path, robot, gains = sim_step
     from urhrc.runtime.export import resolve_gains
@@ -239,6 +241,7 @@ CASES = {"nonfinite": 1, "stale": 2, "wrench_missing": 4, "joint_limit": sf.JOIN
          "cmd_accel": sf.CMD_ACCEL}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", list(CASES))
 def test_fault_stops_within_one_cycle(sim_step, tmp_path, kind):
     st, _, robot, _ = sim_step
@@ -334,6 +337,7 @@ class FakeControl:
         self.calls.append(("stopScript",))
 
 
+@pytest.mark.slow
 def test_rtde_backend_with_fake(sim_step, tmp_path):
     st, _, robot, _ = sim_step
     q0 = SimBackend(rate=RATE, duration=0.1).q0
@@ -382,6 +386,7 @@ def test_rtde_missing_package_message():
 
 
 # ------------------------------------------------------------------------------------ SIGKILL
+@pytest.mark.slow
 def test_killed_process_leaves_a_loadable_log(sim_step, tmp_path):
     _, path, _, _ = sim_step
     log = tmp_path / "killed.csv"
@@ -493,6 +498,7 @@ print("RESULT", describe(), h.hexdigest())
 """
 
 
+@pytest.mark.slow
 def test_fast_allocator_is_preloaded_and_changes_no_number(sim_step):
     """``reexec_with_fast_malloc`` re-executes with mimalloc preloaded (urhrc.runtime.malloc), and
     the exported step's 300 outputs are bit-identical under it and under glibc's malloc."""
@@ -562,6 +568,7 @@ def test_session_log_syncs_in_the_background_and_reports_a_failed_sync(tmp_path,
     assert io.load(tmp_path / "full.csv").n_samples >= 5
 
 
+@pytest.mark.slow
 def test_prewarm_calls_change_no_command(sim_step):
     """A paced loop's pre-warm call (the step on the last input, result discarded) runs once a
     cycle and leaves every command, residual and state as without it."""

@@ -20,7 +20,8 @@ from urhrc.sim.plant import Kin, applied_wrenches
 from urhrc.sim.scenarios import PAPER_SINE_OFFSET, capsule_table, load_at
 
 
-pytestmark = pytest.mark.usefixtures("x64")       # float64 for the module (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("x64"),      # float64 for the module (tests/conftest.py)
+              pytest.mark.slow]                    # the MJX rollout compiles for ~40 s CPU, the 4096-row sampler
 
 
 @pytest.fixture(scope="module")

@@ -119,6 +119,7 @@ def runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_regress_passes_on_the_baseline_gains(runs):
     rc, rows, text = runs["baseline"]
     assert rc == 0, text
@@ -127,6 +128,7 @@ def test_regress_passes_on_the_baseline_gains(runs):
     assert not worse
 
 
+@pytest.mark.slow
 def test_regress_fails_with_halved_G(runs):
     rc, rows, text = runs["half_G"]
     assert rc == 1, text
@@ -135,6 +137,7 @@ def test_regress_fails_with_halved_G(runs):
     assert d["now"] > d["baseline"] + d["tolerance"], d       # G halved: the residual's lag doubles
 
 
+@pytest.mark.slow
 def test_regress_fails_with_thresholds_x3(runs):
     rc, rows, text = runs["th_x3"]
     assert rc == 1, text

@@ -19,12 +19,15 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from urhrc import sim  # noqa: E402
 from urhrc.tune import gains as gm  # noqa: E402
 from urhrc.tune import objective as ob  # noqa: E402
 from urhrc.tune import optimize as opt  # noqa: E402
 from urhrc.tune import sharding as sh  # noqa: E402
+
+pytestmark = pytest.mark.slow       # a 4-device subprocess and the tuner loss and gradient
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

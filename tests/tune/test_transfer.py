@@ -70,6 +70,7 @@ def prob(ident_dir):
                       ident={"duration": 8.0, "iters": 6, "stride": 4})
 
 
+@pytest.mark.slow
 def test_identified_model_is_not_the_truth(prob, ident_dir):
     K_m = np.asarray(prob.model.drive_gain, float)
     K_t = np.asarray(prob.truth.robot.drive_gain, float)
@@ -90,6 +91,7 @@ def test_identified_model_is_not_the_truth(prob, ident_dir):
     assert prob.model.name == "ur10e"
 
 
+@pytest.mark.slow
 def test_ft_bias_is_tared(prob):
     import jax.numpy as jnp
     from urhrc.hrc import ft as ftm

@@ -135,6 +135,7 @@ def small():
     return prob, scen, tr
 
 
+@pytest.mark.slow
 def test_replay_matches_closed_loop(small):
     """The replay of the recorded measurements reproduces the closed loop's detector exactly."""
     prob, scen, tr = small
@@ -150,6 +151,7 @@ def test_replay_matches_closed_loop(small):
     assert np.asarray(tr.info["contact"]).any()
 
 
+@pytest.mark.slow
 def test_replay_gradient_matches_fd_and_descends(small):
     prob, scen, tr = small
     base = gm.paper_gains()
