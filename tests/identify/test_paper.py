@@ -204,6 +204,7 @@ def test_full_identification(truth):
     assert np.all(np.isfinite(r.K_se)) and np.all(r.K_se > 0)
 
 
+@pytest.mark.slow
 def test_excitation_design_improves_conditioning():
     from urhrc.identify import design_excitation, trajectory_condition
     from urhrc.identify.excitation import FourierTrajectory
