@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
+
+from urhrc.commands._common import reader_warnings
 
 
 def detect_parser():
@@ -76,13 +77,12 @@ def main_detect(argv=None) -> int:
             return _fail(f"{name} must be a fraction in [0, 1], got {v:g}")
     try:
         robot, gains, extra = core.resolve(args.robot, _read_gains(args.gains))
-        core.detection_params_from_gains({**gains, **extra}, robot.n)      # check the extra keys now
+        core.gains_params({**gains, **extra}, robot.n)      # check the extra keys now
         datasets, events = [], []
         for k, path in enumerate(args.recordings):
             if not Path(path).exists():
                 raise ValueError(f"no such recording '{path}'; fix: check the path (a CSV or a urhrc log)")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            with reader_warnings("urhrc detect"):      # a dropped row is said, never silent
                 ds = io.load(path)
             if ds.n_joints != robot.n:
                 raise ValueError(f"'{path}' has {ds.n_joints} joints, robot '{robot.name}' has {robot.n}; "
@@ -101,7 +101,8 @@ def main_detect(argv=None) -> int:
 
 def _detect(args, rep, robot, gains, extra, datasets, events, out_dir) -> int:
     from urhrc import io
-    from urhrc.detect import core, score
+    from urhrc.detect import core
+    from urhrc.hrc import scoring as score
     results, all_eps, recs = [], [], []
     for k, ((path, ds, rate), evs) in enumerate(zip(datasets, events)):
         first = " (the first compiles the step's scan)" if k == 0 else ""

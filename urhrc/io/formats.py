@@ -41,7 +41,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -225,8 +224,17 @@ def _split(line: str, delim: str | None) -> list[str]:
 
 
 def _atomic_write(path: Path, writer):
+    """Write through a temporary file in the same folder, renamed over ``path``. The temporary is
+    created with mode 0666 less the umask, as ``open`` would (``tempfile.mkstemp`` gives 0600: a
+    recording others could not read)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    while True:
+        tmp = str(path.parent / f"{path.name}.{os.urandom(4).hex()}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, "wb") as fh:
             writer(fh)
@@ -355,8 +363,9 @@ def read_csv(path, *, robot=None, on_nonfinite="error", check_units=True, zero_t
             toks = toks[:-1]
         if len(toks) != ncol:
             if i == len(body) - 1 and len(toks) < ncol:
-                warnings.warn(f"{path}: last line {ln} has {len(toks)} of {ncol} fields (recording "
-                              "cut off?); dropped it", DataFileWarning, stacklevel=3)
+                warnings.warn(f"{path}: last line {ln} (data row {i + 1}) has {len(toks)} of {ncol} fields "
+                              f"(recording cut off?); left out of what is read, {i} complete rows kept "
+                              "(the file is unchanged)", DataFileWarning, stacklevel=3)
                 meta_extra["truncated_rows_dropped"] = 1
                 break
             raise DataFileError(f"line has {len(toks)} fields, expected {ncol}", path, row=i, line=ln,
