@@ -46,11 +46,12 @@ LONGEST_FIRST = (
     "tests/e2e/test_chain.py",
     "tests/model/test_dynamics.py",
     "tests/hrc/test_one_model.py",
+    "tests/hrc/test_residual.py",
     "tests/identify/test_paper.py",
     "tests/runtime/test_runtime.py",
     "tests/sim/test_plant.py",
     "tests/diagnose/test_transfer.py",
-    "tests/detect/test_gate.py",
+    "tests/tune/test_gate.py",
     "tests/diagnose/test_diagnose.py",
     "tests/detect/test_core.py",
 )
