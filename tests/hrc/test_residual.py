@@ -54,6 +54,7 @@ def link3_contact():
     return Contact(3, np.array([0.28, 0.0, 0.0]), np.array([-30.0, 0.0, -30.0]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["euler", "exact"])
 def test_first_order_response_and_return_to_zero(setup, method):
     """Constant tau_c: r follows tau_c (1 - exp(-G_i (t - t_on))) per joint and decays after (eq. (4))."""
@@ -75,6 +76,7 @@ def test_first_order_response_and_return_to_zero(setup, method):
     assert np.allclose(r[-1], 0.0, atol=0.05 * np.abs(tc).max() + 0.3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["euler", "exact"])
 def test_end_effector_force_is_removed_and_link3_force_is_seen(setup, method):
     """A polishing force on the part (F/T-measured) leaves r ~ 0; the same force on link 3 gives J_c^T F_c."""
@@ -109,6 +111,7 @@ def test_discretisations_agree_with_eq4():
     np.testing.assert_allclose(r_e, r_x, atol=0.01 * 7.0)
 
 
+@pytest.mark.slow
 def test_bad_input_never_moves(setup):
     """Non-finite, stale, too old, missing wrench: zero command, state kept, reason code in info."""
     h, q0, steps = setup
