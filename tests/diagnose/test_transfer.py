@@ -21,6 +21,8 @@ from urhrc.sim.recordings import exciting_trajectory, record
 from urhrc.model.effects import make
 from urhrc.sim.truth import paper_truth
 
+pytestmark = pytest.mark.slow       # identification and diagnosis kernels compile per effect set
+
 TRUTH = paper_truth()
 
 
