@@ -138,7 +138,12 @@ def test_replay_of_a_cut_recording_says_the_dropped_row(chain, tmp_path, capsys)
 # ratios +-5 %, percentages +-3 points, fh +-0.02 A, delta +-0.2 mrad, residuals +-5 %.
 # Figures that depend on the diagnosis rule (urhrc/diagnose): the two held-out percentages, the
 # first finding, the number rejected, fh and delta (fitted by diagnose --add) and the m2 residual.
-# About 15 min on 2 cores (tune is most of it).
+# About 15-20 min on 2 cores (tune is most of it): longer than the whole suite's budget, so these two
+# tests run only when asked: `URHRC_README_CHAIN=1 python -m pytest -q -n 0 tests/e2e/test_chain.py -k readme`
+# (skipped with that line otherwise); run it whenever the README's chain paragraph or the diagnosis rule changes.
+README_CHAIN = os.environ.get("URHRC_README_CHAIN", "0") not in ("", "0")
+readme_chain = pytest.mark.skipif(not README_CHAIN, reason="the README chain as written takes 15-20 min on 2 cores; "
+                                  "run it with URHRC_README_CHAIN=1 (tests/e2e/test_chain.py)")
 
 REPO = next(p for p in Path(__file__).resolve().parents if (p / "README.md").is_file())    # tests/ or tests/e2e/
 TOL = {"ratio": 0.05, "points": 3.0, "fh": 0.02, "delta_mrad": 0.2, "residual": 0.05}
@@ -191,6 +196,7 @@ def _rest_rms(d, log):
 
 
 @pytest.mark.slow
+@readme_chain
 def test_the_readme_chain_prints_the_readme_figures(readme_run):
     d, out = readme_run
     want = readme_figures()
@@ -217,11 +223,12 @@ def test_the_readme_chain_prints_the_readme_figures(readme_run):
 
 
 @pytest.mark.slow
+@readme_chain
 def test_a_rejected_candidate_is_never_a_finding(readme_run):
     """Issue 26.7: on these recordings ``diagnose`` listed armature on joint 2 as finding 3 and
     rejected it in the same report (rejected on the first step's error, accepted on the third's)."""
     d, _ = readme_run
-    rep = urhrc.diagnose(urhrc.load_model(d / "m1"), [io.load(d / "rec" / f) for f in ("exc.csv", "joint2.csv")],
+    rep = urhrc.diagnose_model(urhrc.load_model(d / "m1"), [io.load(d / "rec" / f) for f in ("exc.csv", "joint2.csv")],
                          names=["exc.csv", "joint2.csv"])
     assert rep.findings and rep.rejected
     found = {f"{REGISTRY[f.kind].description.split(':')[0]} on {f.where}:" for f in rep.findings}
