@@ -99,7 +99,7 @@ _FILE_CALLS = re.compile(r"\bopen\(|np\.save|np\.load|json\.dump\(|json\.load\(|
 #: the layers that touch files (docs/ARCHITECTURE.md)
 _IO_LAYERS = ("io", "commands", "report", "runtime")
 #: modules outside them that still do (docs/ARCHITECTURE.md, "Still open"): this list may only shrink
-_STILL_OPEN = {"urhrc/tune/gate.py", "urhrc/tune/regress.py", "urhrc/diagnose/report.py"}
+_STILL_OPEN: set = set()
 
 
 def test_files_are_touched_only_in_the_io_layers():

@@ -228,8 +228,6 @@ class Report:
                        "ranking": self.ranking, "noise": self.noise, "refit_gain": self.refit,
                        "model_effects": self.model_effects, "data": self.data_info})
 
-    def to_json(self, path=None) -> str:
-        s = json.dumps(self.to_dict(), indent=1, default=float)
-        if path is not None:
-            Path(path).write_text(s + "\n", encoding="utf-8")
-        return s
+    def to_json(self) -> str:
+        """The report as JSON text (:meth:`to_dict`); writing it is the caller's (report/, commands/)."""
+        return json.dumps(self.to_dict(), indent=1, default=float)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..model.kinematics import frame_poses, _jacobian_at
+from ..model.kinematics import frame_poses, jacobian_at
 
 
 def candidate_points(n_links: int = 6, per_link=((0.0, 0.0, 0.0),), dtype=jnp.float32):
@@ -42,7 +42,7 @@ def link_scores(robot, q, r, points, sigma=1.0, eps: float = 1e-9):
     def score(link, p):
         T = poses[link]
         x = T[:3, :3] @ p + T[:3, 3]
-        J = _jacobian_at(poses, link, x, n)[:3] * w[None, :]     # (3, n), whitened
+        J = jacobian_at(poses, link, x, n)[:3] * w[None, :]     # (3, n), whitened
         A = J @ J.T + eps * jnp.eye(3, dtype=J.dtype)
         b = J @ r
         return jnp.dot(r, r) - b @ jnp.linalg.solve(A, b)

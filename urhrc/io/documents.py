@@ -83,6 +83,19 @@ def read_json(path, what: str, fix: str) -> dict:
     return doc
 
 
+def load_json(path):
+    """The JSON value in the file ``path`` (as ``json.load``; its errors as they are: FileNotFoundError,
+    OSError, ValueError), for callers that word their own one-line error."""
+    return json.loads(Path(str(path)).read_text(encoding="utf-8"))
+
+
+def dump_json(path, doc, indent: int = 1) -> Path:
+    """Write ``doc`` as JSON (``indent``, a final newline) to ``path``, in place; returns the path."""
+    p = Path(str(path))
+    p.write_text(json.dumps(doc, indent=indent) + "\n", encoding="utf-8")
+    return p
+
+
 def write_json(path, doc: dict) -> Path:
     """Write ``doc`` atomically (a temporary file renamed over ``path``); returns the path."""
     p = Path(path)

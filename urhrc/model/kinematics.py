@@ -91,8 +91,9 @@ def sensor_pose(robot: Robot, q):
     return flange_pose(robot, q) @ jnp.asarray(robot.sensor, dtype=dt)
 
 
-def _jacobian_at(poses, link, point, n):
-    """Geometric Jacobian (6, n) of a base-frame ``point`` (3,) moving with ``link``.
+def jacobian_at(poses, link, point, n):
+    """Geometric Jacobian (6, n) of a base-frame ``point`` (3,) moving with ``link``, from the frame
+    poses ``poses`` (n + 1, 4, 4) of :func:`frame_poses` (reused across points of one configuration).
 
     ``link`` may be a traced integer in 0..n; columns j > link are zero.
     """
@@ -134,7 +135,7 @@ def jacobian(robot: Robot, q, frame="flange"):
         raise AssertionError
     else:
         p = poses[frame, :3, 3]
-    return _jacobian_at(poses, _frame_index(robot, frame), p, robot.n)
+    return jacobian_at(poses, _frame_index(robot, frame), p, robot.n)
 
 
 def linear_jacobian(robot: Robot, q, frame="flange"):
@@ -159,7 +160,7 @@ def point_jacobian(robot: Robot, q, link, point):
     poses = frame_poses(robot, q)
     T = poses[link]
     p = T[:3, :3] @ jnp.asarray(point, q.dtype) + T[:3, 3]
-    return _jacobian_at(poses, link, p, robot.n)
+    return jacobian_at(poses, link, p, robot.n)
 
 
 def contact_torque(robot: Robot, q, link, point, force, moment=None):

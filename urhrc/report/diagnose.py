@@ -121,7 +121,7 @@ def write_diagnosis(rep, out_dir, prefix="diagnosis") -> Path:
     :class:`urhrc.diagnose.Report`); returns the Markdown file's path."""
     out = Path(out_dir)
     figs = diagnosis_figures(rep, out, prefix)
-    rep.to_json(out / f"{prefix}.json")
+    (out / f"{prefix}.json").write_text(rep.to_json() + "\n", encoding="utf-8")
     c = rep.comparison
     md = ["# Diagnosis\n", "```", rep.text(), "```\n", "## Error per joint\n",
           "| joint | RMS error [A] | noise floor [A] | RMS / noise | mean [A] | max [A] | current RMS [A] |",

@@ -29,7 +29,6 @@ layer, as :mod:`urhrc.commands.detect` does); the detection itself is :mod:`urhr
 """
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from pathlib import Path
@@ -40,6 +39,7 @@ from .. import io
 from ..detect import core
 from ..io.events import read_events
 from ..io.gains import load as load_gains
+from ..io.documents import dump_json, load_json
 from ..io.paths import data_root
 from ..hrc import scoring
 from .regress import format_table, gains_to_check, higher_is_better, verdict
@@ -66,7 +66,7 @@ def load(path) -> dict:
     """Read and check a recordings file; every input it names must exist (:class:`GateError`)."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text())
+        doc = load_json(p)
     except FileNotFoundError:
         raise GateError(f"--recordings '{p}': no such file; fix: give the file "
                         "(e.g. data/regress/recordings.json)") from None
@@ -145,10 +145,10 @@ def format_rows(rows: list[dict]) -> str:
 def write(doc: dict, results: list[dict]) -> None:
     """Store ``results`` as the entries' metrics in ``doc['path']`` (paths as they were written)."""
     p = Path(doc["path"])
-    raw = json.loads(p.read_text())
+    raw = load_json(p)
     for e, m in zip(raw["recordings"], results):
         e["metrics"] = {k: (None if v is None else round(float(v), 6)) for k, v in m.items()}
-    p.write_text(json.dumps(raw, indent=1) + "\n")
+    dump_json(p, raw, indent=1)
 
 
 def check(doc: dict, gains: dict, max_false: float = 0.02, min_detection: float = 1.0) -> tuple[list, list]:

@@ -40,13 +40,13 @@ flange position error while polishing (RMS and max).
 """
 from __future__ import annotations
 
-import json
 from importlib import resources
 from typing import NamedTuple
 
 import numpy as np
 
 from .. import sim
+from ..io.documents import dump_json, load_json
 from .gains import GainsError, apply_overrides, paper_gains, validate_gains
 from .metrics import jsonable
 
@@ -84,8 +84,7 @@ def load_baseline(path=None) -> dict:
     """Read a baseline file (default: the packaged one); :class:`BaselineError` on a wrong file."""
     p = default_baseline_path() if path is None else path
     try:
-        with open(p) as f:
-            base = json.load(f)
+        base = load_json(p)
     except FileNotFoundError:
         raise BaselineError(f"baseline '{p}': no such file; fix: leave --baseline out for the packaged one, "
                             "or write one with `urhrc regress --write-baseline --baseline FILE`") from None
@@ -313,7 +312,5 @@ def make_baseline(path, spec: dict | None = None, gains="paper", tol: dict | Non
         got = ", ".join(f"{k} = {_num(k, _f(m.get(k)))}" for k in bad)
         raise BaselineError(f"this scenario set cannot gate {got} (no value, or at or below its tolerance); "
                             "fix: a larger set (more scenarios or contacts) or other tolerances")
-    with open(path, "w") as f:
-        json.dump(out, f, indent=2)
-        f.write("\n")
+    dump_json(path, out, indent=2)
     return out
