@@ -56,7 +56,11 @@ def test_ranking_accuracy_and_rms_drop(single_results):
 def test_sentence_is_plain_words(single_results):
     s, truth, rep, _ = single_results[0]
     txt = rep.text()
-    assert "most likely missing" in txt and "held-out" in txt and "--add" in txt
+    if rep.findings[0].tied:        # one recording: the effect and the model's own re-fit both named (issue 25)
+        assert "missing: " in txt and "re-fitted" in txt and "cannot tell them apart" in txt, txt
+    else:
+        assert "most likely missing" in txt, txt
+    assert "held-out" in txt and "--add" in txt
     d = json.loads(rep.to_json())
     assert d["verdict"] == "missing" and d["findings"][0]["kind"] == truth[0].kind
 

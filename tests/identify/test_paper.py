@@ -221,7 +221,7 @@ def test_excitation_design_improves_conditioning():
 @pytest.mark.slow
 def test_cli(tmp_path, truth):
     from urhrc import io
-    from urhrc.identify import main_identify
+    from urhrc.commands.identify import main_identify
     com = syn.PAYLOAD_COM
     st = syn.static_poses_experiment(truth, 200, seed=0, samples_per_pose=5)
     stl = syn.static_poses_experiment(truth, 200, seed=0, samples_per_pose=5, payload=(M_L, com), noise_seed=3)
