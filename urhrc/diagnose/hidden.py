@@ -28,26 +28,44 @@ HIDDEN_KINDS = ("viscous", "coulomb", "stribeck", "load_friction", "drift_fricti
                 "joint_elasticity", "delay")
 
 def _draw(kind, rng, n, q, T):
-    """An effect of ``kind`` with unit size and random shape, and the names of its size params."""
+    """An effect of ``kind`` with unit size and random shape on a random joint, and the names of its
+    size params: :func:`unit_effect`, except the shapes this older set draws its own way."""
     j = int(rng.integers(n))
-    if kind == "viscous":
-        return make(kind, j, fv=1.0), ("fv",)
     if kind == "coulomb":
         return make(kind, j, fc_pos=1.0, fc_neg=rng.uniform(0.4, 1.6),
                     v_eps=float(np.exp(rng.uniform(np.log(0.003), np.log(0.03))))), ("fc_pos", "fc_neg")
-    if kind == "stribeck":
-        return make(kind, j, fs=1.0, vs=rng.uniform(0.03, 0.2)), ("fs",)
-    if kind == "load_friction":
-        return make(kind, j, mu=1.0), ("mu",)
-    if kind == "drift_friction":
-        return make(kind, j, fv0=-rng.uniform(0, 0.5) * T, rate=1.0), ("fv0", "rate")
-    if kind == "armature":
-        return make(kind, j, Ia=1.0), ("Ia",)
     if kind == "cogging":
         ph = rng.uniform(0, 2 * np.pi)
         return make(kind, j, A=np.cos(ph), B=np.sin(ph), period=2 * np.pi / int(rng.integers(3, 41))), ("A", "B")
     if kind == "spring":
         return make(kind, j, k=1.0, q0=float(np.mean(q[:, j]) + rng.uniform(-0.5, 0.5))), ("k",)
+    if kind == "joint_elasticity":
+        return make(kind, j, c=1.0), ("c",)
+    if kind in ("memory_friction", "backlash"):
+        raise KeyError(kind)
+    return unit_effect(kind, j, rng, T)
+
+
+def unit_effect(kind, j, rng, duration):
+    """A unit-size effect of ``kind`` on 0-based joint ``j`` with a drawn shape, and its size names."""
+    if kind == "viscous":
+        return make(kind, j, fv=1.0), ("fv",)
+    if kind == "coulomb":
+        return make(kind, j, fc_pos=1.0, fc_neg=rng.uniform(0.4, 1.6), v_eps=float(rng.choice([0.003, 0.01, 0.03]))), \
+            ("fc_pos", "fc_neg")
+    if kind == "stribeck":
+        return make(kind, j, fs=1.0, vs=rng.uniform(0.03, 0.2)), ("fs",)
+    if kind == "load_friction":
+        return make(kind, j, mu=1.0), ("mu",)
+    if kind == "drift_friction":
+        return make(kind, j, fv0=-rng.uniform(0, 0.5) * duration, rate=1.0), ("fv0", "rate")
+    if kind == "armature":
+        return make(kind, j, Ia=1.0), ("Ia",)
+    if kind == "cogging":
+        ph = rng.uniform(0, 2 * np.pi)
+        return make(kind, j, A=np.cos(ph), B=np.sin(ph), period=2 * np.pi / int(rng.integers(3, 30))), ("A", "B")
+    if kind == "spring":
+        return make(kind, j, k=1.0, q0=float(rng.uniform(-0.5, 0.5))), ("k",)   # q0 set from the run below
     if kind == "current_offset":
         return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
     if kind == "gain_error":
@@ -57,16 +75,19 @@ def _draw(kind, rng, n, q, T):
     if kind == "payload":
         m = rng.uniform(1.0, 4.0)
         com = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.02, 0.12)])
-        Ic = np.diag(rng.uniform(0.002, 0.01, 3))
-        pi = np.asarray(dyn.inertia_to_params(m, com, Ic)) / m
+        pi = np.asarray(dyn.inertia_to_params(m, com, np.diag(rng.uniform(0.002, 0.01, 3)))) / m
         return make(kind, -1, **dict(zip(PAYLOAD_PARAMS, pi.tolist()))), PAYLOAD_PARAMS
     if kind == "tilt":
         a = rng.uniform(0, 2 * np.pi)
         return make(kind, -1, rx=0.01 * np.cos(a), ry=0.01 * np.sin(a)), ("rx", "ry")
     if kind == "joint_elasticity":
-        return make(kind, j, c=1.0), ("c",)
+        return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
     if kind == "delay":
         return make(kind, -1, d=float(rng.choice([-1.0, 1.0])) * 0.01), ("d",)
+    if kind == "memory_friction":
+        return make(kind, j, fh=1.0, delta=float(rng.uniform(0.001, 0.004)), alpha=45.0), ("fh",)
+    if kind == "backlash":
+        return make(kind, j, fb=1.0, beta=float(rng.uniform(0.002, 0.01)), alpha=45.0), ("fb",)
     raise KeyError(kind)
 
 

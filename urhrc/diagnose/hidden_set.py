@@ -31,6 +31,7 @@ from ..sim.plant import Plant
 from ..sim.truth import paper_truth
 from .candidates import effect_current
 from .compare import context, noise_floor
+from .hidden import unit_effect
 
 SEED = 2512
 CENTER_B = (0.8, -1.0, -1.0, -1.0, 0.9, 1.0)
@@ -56,51 +57,6 @@ def heldout(i):
     return i % 3 == 2
 
 
-def _shape(kind, j, rng):
-    """A unit-size effect of ``kind`` on 0-based joint ``j`` with a drawn shape, and its size names."""
-    if kind == "viscous":
-        return make(kind, j, fv=1.0), ("fv",)
-    if kind == "coulomb":
-        return make(kind, j, fc_pos=1.0, fc_neg=rng.uniform(0.4, 1.6), v_eps=float(rng.choice([0.003, 0.01, 0.03]))), \
-            ("fc_pos", "fc_neg")
-    if kind == "stribeck":
-        return make(kind, j, fs=1.0, vs=rng.uniform(0.03, 0.2)), ("fs",)
-    if kind == "load_friction":
-        return make(kind, j, mu=1.0), ("mu",)
-    if kind == "drift_friction":
-        return make(kind, j, fv0=-rng.uniform(0, 0.5) * DURATION, rate=1.0), ("fv0", "rate")
-    if kind == "armature":
-        return make(kind, j, Ia=1.0), ("Ia",)
-    if kind == "cogging":
-        ph = rng.uniform(0, 2 * np.pi)
-        return make(kind, j, A=np.cos(ph), B=np.sin(ph), period=2 * np.pi / int(rng.integers(3, 30))), ("A", "B")
-    if kind == "spring":
-        return make(kind, j, k=1.0, q0=float(rng.uniform(-0.5, 0.5))), ("k",)   # q0 set from the run below
-    if kind == "current_offset":
-        return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
-    if kind == "gain_error":
-        return make(kind, j, e=float(rng.choice([-1.0, 1.0]))), ("e",)
-    if kind == "deadzone":
-        return make(kind, j, width=0.05), ("width",)
-    if kind == "payload":
-        m = rng.uniform(1.0, 4.0)
-        com = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.02, 0.12)])
-        pi = np.asarray(dyn.inertia_to_params(m, com, np.diag(rng.uniform(0.002, 0.01, 3)))) / m
-        return make(kind, -1, **dict(zip(PAYLOAD_PARAMS, pi.tolist()))), PAYLOAD_PARAMS
-    if kind == "tilt":
-        a = rng.uniform(0, 2 * np.pi)
-        return make(kind, -1, rx=0.01 * np.cos(a), ry=0.01 * np.sin(a)), ("rx", "ry")
-    if kind == "joint_elasticity":
-        return make(kind, j, c=float(rng.choice([-1.0, 1.0]))), ("c",)
-    if kind == "delay":
-        return make(kind, -1, d=float(rng.choice([-1.0, 1.0])) * 0.01), ("d",)
-    if kind == "memory_friction":
-        return make(kind, j, fh=1.0, delta=float(rng.uniform(0.001, 0.004)), alpha=45.0), ("fh",)
-    if kind == "backlash":
-        return make(kind, j, fb=1.0, beta=float(rng.uniform(0.002, 0.01)), alpha=45.0), ("fb",)
-    raise KeyError(kind)
-
-
 def _scaled(e, names, s):
     return make(e.kind, e.joint, **{k: float(np.asarray(v)) * (s if k in names else 1.0) for k, v in e.params.items()})
 
@@ -111,7 +67,7 @@ def draw_effects(i, ctx, sigma):
     out = []
     for kind, j1 in CASES[i]:
         j = -1 if j1 is None else j1 - 1
-        e, names = _shape(kind, j, rng)
+        e, names = unit_effect(kind, j, rng, DURATION)
         if kind == "spring":
             e = make(kind, j, k=1.0, q0=float(np.mean(ctx.q[:, j]) + float(np.asarray(e.params["q0"]))))
         target = rng.uniform(5.0, 12.0)
