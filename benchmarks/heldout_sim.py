@@ -43,7 +43,6 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
@@ -52,46 +51,51 @@ sys.path.insert(0, ROOT)
 from urhrc import sim  # noqa: E402
 from urhrc.hrc.gains import paper, step_params, validate  # noqa: E402
 from urhrc.model.catalog import ur10, ur10e  # noqa: E402
-from urhrc.sim.scenarios import HOLD  # noqa: E402
 from urhrc.tune import objective as ob  # noqa: E402
 from urhrc.tune.evaluate import Rows, evaluate  # noqa: E402
 from urhrc.tune.metrics import from_traces  # noqa: E402
+from urhrc.tune.rows import sim_rows  # noqa: E402
 
 
 def load(name):
     if name == "paper":
         return paper()
-    path = os.path.join(ROOT, "data", "gains", f"{name}.json")
+    path = name if name.endswith(".json") else os.path.join(ROOT, "data", "gains", f"{name}.json")
     g = json.load(open(path))
     return validate({k: v for k, v in g.items() if k not in ("metrics", "scenario_set", "robot", "seed")})
 
 
 def rows_of(traces, scen) -> Rows:
     """The rollout's measurements as evaluator rows; events from the plant's true contact runs."""
+    return sim_rows(traces, scen)
+
+
+def event_peaks(traces, rows):
+    """Per event (R, E): the peak contact force ||F_c|| [N], the peak max_j |tau_c,j| [N m] and the
+    duration [s] (NaN for padding)."""
     lab = traces.labels
     t = np.asarray(traces.t, float)
-    dt = float(t[1] - t[0])
-    c = np.asarray(lab.contact, bool)
-    links = np.asarray(lab.link)
-    B, T = c.shape
-    evs = []
-    for b in range(B):
-        d = np.diff(np.concatenate([[0], c[b].astype(np.int8), [0]]))
-        s, e = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
-        evs.append([(t[k0], t[k1 - 1] + dt, int(np.bincount(links[b, k0:k1]).argmax())) for k0, k1 in zip(s, e)])
-    E = max(1, max(len(x) for x in evs))
-    pad = lambda xs, f: [x + [f] * (E - len(x)) for x in xs]  # noqa: E731
-    ev_start = np.array(pad([[e[0] for e in x] for x in evs], 0.0))
-    ev_end = np.array(pad([[e[1] for e in x] for x in evs], 0.0))
-    ev_link = np.array(pad([[e[2] for e in x] for x in evs], 0), np.int32)
-    ev_valid = np.array(pad([[True] * len(x) for x in evs], False))
-    hold = np.asarray(scen.motion) == HOLD
-    m = traces.meas
-    f = lambda x: jnp.asarray(np.asarray(x, float))  # noqa: E731
-    return Rows(t=f(np.broadcast_to(t, (B, T))), q=f(m.q), qd=f(m.qd), current=f(m.current), wrench=f(m.wrench),
-                mask=jnp.ones((B, T), bool), ev_start=f(ev_start), ev_end=f(ev_end), ev_link=jnp.asarray(ev_link),
-                ev_valid=jnp.asarray(ev_valid), ev_push=jnp.asarray(ev_valid & hold[:, None]),
-                polishing=jnp.asarray(np.asarray(lab.polishing, bool)), hold=jnp.asarray(hold))
+    fn = np.linalg.norm(np.asarray(lab.force, float), axis=-1)
+    tc = np.abs(np.asarray(lab.tau_c, float)).max(-1)
+    s, e, v = (np.asarray(x) for x in (rows.ev_start, rows.ev_end, rows.ev_valid))
+    R, E = s.shape
+    pf, pt, du = (np.full((R, E), np.nan) for _ in range(3))
+    for i in range(R):
+        for k in range(E):
+            if v[i, k]:
+                sel = (t >= s[i, k] - 1e-9) & (t < e[i, k] - 1e-9)
+                pf[i, k], pt[i, k], du[i, k] = fn[i, sel].max(), tc[i, sel].max(), e[i, k] - s[i, k]
+    return pf, pt, du
+
+
+def binned(detected, x, edges):
+    """``{"lo-hi": [count, detection rate]}`` of events with x in [lo, hi)."""
+    out = {}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = np.isfinite(x) & (x >= lo) & (x < hi)
+        if sel.any():
+            out[f"{lo:g}-{hi:g}"] = [int(sel.sum()), float(detected[sel].mean())]
+    return out
 
 
 def main(argv=None):
@@ -151,6 +155,12 @@ def main(argv=None):
                          "n_events": int(m.n_events[0]), "detections": int(m.detections[0])}
             lk = np.asarray(rows.ev_link)
             det = np.isfinite(d) & np.asarray(rows.ev_valid)
+            if rule == "least_squares":
+                pf, pt, du = event_peaks(tr, rows)
+                found = np.isfinite(d)
+                res[rule]["detection_by_force_N"] = binned(found, pf, [0, 5, 10, 20, 40, 80, 1e9])
+                res[rule]["detection_by_peak_tau_Nm"] = binned(found, pt, [0, 2, 5, 10, 20, 1e9])
+                res[rule]["detection_by_duration_s"] = binned(found, du, [0, 0.1, 0.3, 1.0, 1e9])
             res[rule]["isolation_by_link"] = {str(j): [int((det & (lk == j)).sum()), float((el == lk)[det & (lk == j)].mean())]
                                               for j in range(1, 7) if (det & (lk == j)).any()}
         res["wall_s"] = {"rollout": t2 - t1, "evaluate": time.perf_counter() - t2}

@@ -134,13 +134,17 @@ def _weights(specs) -> dict:
 
 
 def main_tune(argv=None) -> int:
-    p = ArgumentParser(prog="urhrc tune", description="Tune G, K_r, thresholds and r_th by gradient (optax).")
+    p = ArgumentParser(prog="urhrc tune", description="Tune G, the detector and K_r: CMA-ES on the exact scores of "
+                                                      "simulated scenarios and/or real recordings (--method search, the "
+                                                      "default), or optax on a surrogate (--method gradient).")
     _common(p)
     p.add_argument("--iters", type=positive(int), default=100)
     p.add_argument("--lr", type=positive(float), default=0.05, help="Adam step in log space")
-    p.add_argument("--resync", type=positive(int), default=10, help="closed-loop rollout every N iterations")
+    p.add_argument("--resync", type=positive(int), default=None,
+                   help="closed-loop rollout every N iterations (gradient, default 10) or generations (search, default 5)")
     p.add_argument("--batch", type=positive(int), default=None, help="replay minibatch rows per iteration")
-    p.add_argument("--held-out", type=positive(int), default=None, help="held-out scenarios (default: --scenarios)")
+    p.add_argument("--held-out", type=positive(int), default=None,
+                   help="held-out scenarios (seed + 1000; gradient default: --scenarios; search: none unless given)")
     p.add_argument("--weight", action="append", default=[], metavar="TERM=VALUE",
                    help="a surrogate weight (repeatable; terms miss, false, iso, push, still; defaults "
                         "miss=1 false=4 iso=0.05 push=0.2 still=0.2), e.g. --weight false=40")
@@ -160,12 +164,21 @@ def main_tune(argv=None) -> int:
                    help="--check: the largest false-alarm time allowed per recording (fraction)")
     p.add_argument("--min-detection", type=positive(float, zero=True), default=1.0,
                    help="--check: the smallest detection rate allowed per labelled recording")
-    p.add_argument("--method", default="gradient", choices=["gradient", "search"],
-                   help="gradient: optax on the surrogate over simulated scenarios (+ --real); search: evosax CMA-ES "
-                        "on the exact scores of the recordings of --real (planted pushes), picked under --max-false "
-                        "on each of them (urhrc.tune.workflow.tune_gains)")
+    p.add_argument("--method", default="search", choices=["gradient", "search"],
+                   help="search (default): evosax CMA-ES on the hard detector's exact scores of simulated scenarios "
+                        "(closed-loop rollouts every --resync generations) and/or the recordings of --real (planted "
+                        "pushes), picked under --max-false (urhrc.tune.workflow.tune_gains); gradient: optax on the "
+                        "surrogate over simulated scenarios (+ --real)")
+    p.add_argument("--sim", default="auto", choices=["auto", "yes", "no"],
+                   help="--method search: simulated scenarios in the loss (auto: yes without --real, no with it)")
     p.add_argument("--base", default=None, metavar="GAINS.json",
-                   help="--method search: the start gains with the detector's keys (default data/gains/ur10e_rest.json)")
+                   help="--method search: the start gains (default: the paper's in simulation; "
+                        "data/gains/ur10e_rest.json with --real)")
+    p.add_argument("--kr-scales", type=_scales, default=(0.5, 1.0, 2.0), metavar="S1,S2,...",
+                   help="--method search in simulation: factors on the start K_r tried closed loop on the pick; the "
+                        "largest that keeps the polishing error within --polish x the paper gains' wins (default 0.5,1,2)")
+    p.add_argument("--polish", type=_polish, default=1.2, metavar="X",
+                   help="--method search in simulation: polishing error allowed, x the paper gains' (default 1.2; none)")
     p.add_argument("--sensitivity", default=None, choices=["high", "medium", "low"],
                    help="--method search: a named --max-false (high 3 %%, medium 1.5 %%, low 0.5 %%)")
     p.add_argument("--generations", type=positive(int), default=30, help="--method search: CMA-ES generations")
@@ -202,12 +215,37 @@ def main_tune(argv=None) -> int:
     rep = Reporter("urhrc tune", quiet=a.no_progress)
     with rep:
         if a.method == "search":
-            if not a.real:
-                print("urhrc tune: error: --method search needs --real RECORDINGS.json (the loss's recordings); "
-                      "fix: e.g. --real data/regress/recordings.json", file=sys.stderr)
+            if a.sim == "no" and not a.real:
+                print("urhrc tune: error: --method search --sim no needs --real RECORDINGS.json (the loss's "
+                      "recordings); fix: e.g. --real data/regress/recordings.json, or --sim yes", file=sys.stderr)
                 return 2
             return _tune_search(a, rep)
+        a.resync = a.resync or 10
         return _tune(a, rep)
+
+
+def _scales(text):
+    """``--kr-scales``: comma-separated factors > 0."""
+    try:
+        v = tuple(float(x) for x in str(text).split(","))
+    except ValueError:
+        v = ()
+    if not v or not all(x > 0 and x < float("inf") for x in v):
+        raise argparse.ArgumentTypeError(f"expected factors > 0 separated by commas, e.g. 0.5,1,2; got {text!r}")
+    return v
+
+
+def _polish(text):
+    """``--polish``: a factor > 0 or 'none'."""
+    if str(text).lower() == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a factor > 0 or 'none', got {text!r}")
+    return v
 
 
 def _episodes(text):
@@ -232,27 +270,56 @@ def _tune_search(a, rep) -> int:
         jax.config.update("jax_enable_x64", True)          # as urhrc detect runs the recordings
         import numpy as np
         from urhrc.io.gains import load as load_gains
-        from urhrc.tune.gains import save_gains
-        from urhrc.tune.workflow import TuneOptions, front_table, tune_gains
-    base_path = a.base or os.path.join(os.path.dirname(__file__), "..", "..", "data", "gains", "ur10e_rest.json")
+        from urhrc.tune.gains import paper_gains, save_gains
+        from urhrc.tune.workflow import SimLoss, TuneOptions, front_table, plant_ft, tune_gains
+    use_sim = a.sim == "yes" or (a.sim == "auto" and not a.real)
+    rest_path = os.path.join(os.path.dirname(__file__), "..", "..", "data", "gains", "ur10e_rest.json")
+    base_path = a.base or (None if use_sim and not a.real else rest_path)
     try:
-        base = load_gains(base_path)
+        base = load_gains(base_path) if base_path else paper_gains()
         opts = TuneOptions(max_false=a.max_false, sensitivity=a.sensitivity, generations=a.generations,
                            popsize=a.popsize, seed=a.seed, pushes=a.real_pushes, max_episodes=a.max_episodes,
-                           isolation=None if a.isolation == "none" else a.isolation)
+                           isolation=None if a.isolation == "none" else a.isolation, resync=a.resync or 5,
+                           polish=a.polish, kr_scales=a.kr_scales)
         bar = opts.bar()
         check_bar = bar if a.check_max_false is None else float(a.check_max_false)
+        sim_loss = None
+        if use_sim:
+            with rep.stage("building the simulated plant, the model and the step"):
+                prob = _problem(a)
+            with rep.stage("drawing the training scenarios"):
+                train = _scen(a, a.seed, a.scenarios)
+            sim_loss = SimLoss(prob, train, backend=a.backend, meta=_set_meta(a, a.seed, a.scenarios))
     except (ValueError, OSError) as exc:
         print(f"urhrc tune: error: {exc}", file=sys.stderr)
         return 2
+    where = " and ".join(x for x in (
+        f"{a.scenarios} simulated scenarios x {a.duration:g} s at {a.rate:g} Hz (pooled, a rollout every "
+        f"{opts.resync} generations)" if use_sim else "", f"each contact-free recording of {a.real}" if a.real else "") if x)
     rep.say(f"search: {a.generations} generations x {a.popsize} candidates, false-alarm time <= {100 * bar:g} % on "
-            f"each contact-free recording of {a.real}")
+            f"{where}")
     t0 = time.perf_counter()
     with rep.stage("searching (the first generation compiles the replay)", done=False):
-        res = tune_gains(opts, a.real_doc, base, progress=lambda g, f, w: rep.say(
-            f"generation {g + 1}/{a.generations}: best objective {f:.4g}, {w:.0f} s"))
+        res = tune_gains(opts, a.real_doc if a.real else None, base, progress=lambda g, f, w: rep.say(
+            f"generation {g + 1}/{a.generations}: best objective {f:.4g}, {w:.0f} s"), sim=sim_loss, say=rep.say)
     g = res.gains
     g["metrics"]["tune_wall_s"] = time.perf_counter() - t0
+    held_tab = None
+    if use_sim and (a.held_out or 0) > 0:
+        from urhrc.hrc.gains import step_params, validate
+        from urhrc.tune.metrics import jsonable, table
+        from urhrc.tune.optimize import evaluate as closed_eval
+        held = _scen(a, a.seed + 1000, a.held_out)
+        ft = prob.step.params.ft
+        cols = {}
+        for name, gg in (("paper (G=3.6, K_r=0.16, r_th=10)", {**paper_gains(), **plant_ft(prob)}), ("tuned", g)):
+            with rep.stage(f"evaluating the {name.split()[0]} gains closed loop on {a.held_out} held-out scenarios "
+                           f"(seed {a.seed + 1000})"):
+                p = step_params(validate({k: v for k, v in gg.items() if k not in ("metrics",)}), prob.model.n)
+                cols[name] = closed_eval(prob, held, p._replace(ft=ft), backend=a.backend, grace=a.grace)
+        g["metrics"]["held_out_paper"] = jsonable(cols["paper (G=3.6, K_r=0.16, r_th=10)"])
+        g["metrics"]["held_out_tuned"] = jsonable(cols["tuned"])
+        held_tab = (table(cols), table(cols, markdown=False))
     bad = []
     if a.check:
         from urhrc.tune import gate
@@ -260,13 +327,19 @@ def _tune_search(a, rep) -> int:
             checked, bad = gate.check(a.check_doc, g, check_bar, a.min_detection)
         g["metrics"]["check"] = {"file": a.check, "max_false": check_bar, "min_detection": a.min_detection,
                                  "recordings": checked, "failed": bad}
+    seen = " and ".join(x for x in (
+        f"{a.scenarios} simulated scenarios (seed {a.seed}, closed-loop rollouts every {opts.resync} generations; K_r "
+        f"closed loop on the pick, factors {','.join(f'{s:g}' for s in opts.kr_scales)})" if use_sim else "",
+        f"the contact-free recordings of {a.real} with planted pushes" if a.real else "") if x)
     g["notes"] = (f"picked by `urhrc tune --method search` (evosax {opts.strategy}, {a.generations} x {a.popsize} "
-                  f"candidates, exact scores of the hard detector; false-alarm time <= {bar:g} on each loss recording, "
-                  f"false episodes {a.max_episodes}, isolation {a.isolation}) on the contact-free recordings of {a.real} "
-                  f"with planted pushes, started from {os.path.relpath(base_path)}; the labelled recordings are scored "
-                  "once after the pick (metrics.check), never in the loss (metrics.split). docs/tuning.md.")
+                  f"candidates, exact scores of the hard detector; false-alarm time <= {bar:g}, false episodes "
+                  f"{a.max_episodes}, isolation {a.isolation}, polishing {a.polish if use_sim else None}) on {seen}, "
+                  f"started from {os.path.relpath(base_path) if base_path else 'the paper gains'}; labelled recordings "
+                  "are scored once after the pick (metrics.check), never in the loss (metrics.split). docs/tuning.md.")
     save_gains(a.out, g)
-    print("\nPareto front (loss rows: contact-free recordings with planted pushes):\n" + front_table(res.front))
+    rows_are = " + ".join(x for x in ("simulated scenarios" if use_sim else "",
+                                      "contact-free recordings with planted pushes" if a.real else "") if x)
+    print(f"\nPareto front (loss rows: {rows_are}):\n" + front_table(res.front))
     L = g["metrics"]["loss"]
     print(f"\npick: {L['misses']:.0f} missed of {res.search.n_events}, median delay {1e3 * L['delay_median']:.0f} ms, "
           f"worst recording {100 * L['false_alarm_time']:.2f} %, pooled {100 * L['pooled_false_alarm_time']:.2f} %, "
@@ -276,6 +349,22 @@ def _tune_search(a, rep) -> int:
         pp = S_["paper_on_loss"]
         print(f"paper gains on the same rows: {pp['misses']:.0f} missed, isolation {pp['isolation_accuracy']:.3f}, "
               f"{pp['false_episodes']:.0f} false episode(s); limits {S_['limits']}")
+    if res.closed_loop is not None:
+        c = res.closed_loop
+        print(f"\nK_r closed loop on the pick (training scenarios; polishing bar {c['bar_mm']} mm = "
+              f"{a.polish} x the paper gains' {c['paper']['polish_rms_mm']:.4f} mm):")
+        for r in c["rows"]:
+            print(f"  K_r x {r['scale']:g}: polishing RMS {r['polish_rms_mm']:.4f} mm (max {r['polish_max_mm']:.3f}), "
+                  f"reorientation {r['reorient_deg_per_s']:.1f} deg/s, {r['misses']:.0f} missed"
+                  f"{'  <- chosen' if r['scale'] == c['scale'] else ''}")
+    if held_tab is not None:
+        print(f"\nheld-out simulated scenarios ({a.held_out}, seed {a.seed + 1000}), closed loop:\n" + held_tab[1])
+        if a.table:
+            os.makedirs(os.path.dirname(os.path.abspath(a.table)), exist_ok=True)
+            with open(a.table, "w") as f:
+                f.write(f"Held-out set: {a.held_out} scenarios (seed {a.seed + 1000}) x {a.duration:g} s at "
+                        f"{a.rate:g} Hz; searched on {a.scenarios} (seed {a.seed}), {a.generations} x {a.popsize}; "
+                        f"model {prob.robot_id}.\n\n" + held_tab[0] + "\n")
     if a.front:
         from urhrc.report.tune import search_front_figure
         os.makedirs(a.front, exist_ok=True)

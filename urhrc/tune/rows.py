@@ -9,6 +9,9 @@ Issue 24 item 3 (b) and (c):
   which ``data/gains/ur10e_rest.json`` was chosen);
 * **(c) for the check only**: the labelled entries (``events``), never in the loss.
 
+and of the simulation (item 3 (a)): :func:`sim_rows` makes the rows of a closed-loop rollout
+(:func:`urhrc.tune.objective.closed_loop`), its events the plant's true contacts.
+
 Rows are grouped by length (up to a power of two times 1,024) so short rest recordings do not
 pay for the long moving ones.
 """
@@ -17,10 +20,12 @@ from __future__ import annotations
 import warnings
 from typing import Any, NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from ..detect import core
-from .evaluate import rows_from_recordings
+from ..sim.scenarios import HOLD
+from .evaluate import Rows, rows_from_recordings
 from .. import io
 from ..io.events import read_events
 from ..model.store import resolve_model
@@ -102,3 +107,35 @@ def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int =
              "seed": seed if not labelled else None}
     return RealRows(groups=groups, names=names, robot=robot, rate=float(rate), n_pushes=n_push, n_events=n_ev,
                     split=split)
+
+
+def sim_rows(traces, scen) -> Rows:
+    """The rows of a closed-loop rollout (:class:`urhrc.sim.Traces` of ``scen``), as the exact
+    evaluator scores them: the measurements the step received; one event per run of the plant's
+    true contact ticks (its link the run's most frequent label; a push, for reorientation, on
+    holding rows); the polishing labels; ``hold`` from the scenario's motion."""
+    lab = traces.labels
+    t = np.asarray(traces.t, float)
+    dt = float(t[1] - t[0])
+    c = np.asarray(lab.contact, bool)
+    links = np.asarray(lab.link)
+    B, T = c.shape
+    evs = []
+    for b in range(B):
+        d = np.diff(np.concatenate([[0], c[b].astype(np.int8), [0]]))
+        s, e = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
+        evs.append([(t[k0], t[k1 - 1] + dt, int(np.bincount(links[b, k0:k1]).argmax())) for k0, k1 in zip(s, e)])
+    E = max(1, max(len(x) for x in evs))
+    pad = lambda xs, f: [x + [f] * (E - len(x)) for x in xs]  # noqa: E731
+    ev_start = np.array(pad([[e[0] for e in x] for x in evs], 0.0))
+    ev_end = np.array(pad([[e[1] for e in x] for x in evs], 0.0))
+    ev_link = np.array(pad([[e[2] for e in x] for x in evs], 0), np.int32)
+    ev_valid = np.array(pad([[True] * len(x) for x in evs], False))
+    hold = np.asarray(scen.motion) == HOLD
+    m = traces.meas
+    dtype = np.asarray(m.q).dtype
+    f = lambda x: jnp.asarray(np.asarray(x, dtype))  # noqa: E731
+    return Rows(t=f(np.broadcast_to(t, (B, T))), q=f(m.q), qd=f(m.qd), current=f(m.current), wrench=f(m.wrench),
+                mask=jnp.ones((B, T), bool), ev_start=f(ev_start), ev_end=f(ev_end), ev_link=jnp.asarray(ev_link),
+                ev_valid=jnp.asarray(ev_valid), ev_push=jnp.asarray(ev_valid & hold[:, None]),
+                polishing=jnp.asarray(np.asarray(lab.polishing, bool)), hold=jnp.asarray(hold))

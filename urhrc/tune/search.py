@@ -214,13 +214,19 @@ class SearchResult(NamedTuple):
     limits: Any = None
 
 
-def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progress: Callable | None = None) -> SearchResult:
+def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progress: Callable | None = None,
+           resync: Callable | None = None, every: int = 0) -> SearchResult:
     """Minimise :func:`objective` with an evosax strategy.
 
     Args:
       evaluate: ``x (P, d) in [0, 1] -> dict of (P,) numpy arrays`` (``misses``, ``delay_median``,
         ``false_alarm_time`` at least): the exact scores of the loss's rows.
       d: dimensions. n_events: events in the loss's rows. progress: ``f(gen, best_f, wall_s)``.
+      resync: ``f(x_mean (d,))``, called before generation ``g`` when ``every > 0``, ``g > 0`` and
+        ``g % every == 0`` with the strategy's mean (clipped to the cube): the caller may renew
+        the rows ``evaluate`` scores (a closed-loop rollout of that candidate) and the limits
+        (``opts.limits``, read every generation). Candidates of earlier generations keep the scores
+        of the rows they were scored on.
     """
     import evosax.algorithms as algos
     t0 = time.perf_counter()
@@ -238,6 +244,8 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
     m0 = {k: np.asarray(v)[:1] for k, v in evaluate(np.repeat(np.asarray(x0)[None], opts.popsize, 0)).items()}
     xs.append(np.asarray(x0)[None]), ms.append(m0), fs.append(objective(m0, n_events, opts.max_false, opts.limits))
     for g in range(opts.generations):
+        if resync is not None and every > 0 and g > 0 and g % every == 0:
+            resync(np.clip(np.asarray(state.mean), 0.0, 1.0))
         key, ka, kt = jax.random.split(key, 3)
         pop, state = es.ask(ka, state, params)
         xp = np.clip(np.asarray(pop), 0.0, 1.0)

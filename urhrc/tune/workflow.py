@@ -13,9 +13,25 @@ Besides the false-alarm bar, the pick holds the false episodes on the loss's row
 start gains' (``max_episodes="base"``) and the isolation accuracy on its planted pushes to at
 least the paper gains' (``isolation="paper"``), both scored by the same program.
 
-The split is written into the gains (``metrics.split``). Simulated scenarios (item 3 (a)) are
-not in this search yet: K_r and r_th (the admittance law, which these recordings cannot score)
-are copied from the base gains.
+and, with ``sim`` (:class:`SimLoss`; item 3 (a)), simulated contact scenarios: a closed-loop
+rollout (:func:`urhrc.tune.objective.closed_loop`; MuJoCo C on a CPU, MJX on a GPU) of the
+start gains, then of the CMA-ES mean every ``resync`` generations, makes the rows
+(:func:`urhrc.tune.rows.sim_rows`, events the plant's true contacts) on which every candidate is
+scored exactly. Their misses and delays pool with the recordings'; their false-alarm time is
+pooled over the rows (a simulated row is no recording of the robot) and held to the same bar;
+isolation is held to the paper gains' on the same rows, and the commanded end-effector speed
+while polishing (the replay's eq. (5)) to ``polish`` x the paper gains'. As the rows change with
+each rollout, the ``finalists`` best candidates are scored again on the last rows and the pick
+and the front come from those scores.
+
+K_r is not searched with the rest: a replay feeds the step the recorded motion, so K_r moves no
+residual and no flag. It is chosen closed loop on the pick only (:func:`choose_kr`): one rollout
+per factor of ``kr_scales`` on the K_r of the start gains, and the largest factor whose polishing
+position error ``||p - p_d||`` (:func:`urhrc.tune.metrics.from_traces`) stays within ``polish``
+x the paper gains' (their own rollout) and which misses no more than factor 1 wins: the fastest
+reaction to a push that keeps the polishing. r_th is the start gains'.
+
+The split is written into the gains (``metrics.split``).
 
 >>> res = tune_gains(TuneOptions(max_false=0.01), doc, base)     # doc: urhrc.detect.gate.load(...)
 >>> res.gains["G"], res.front                                  # gains dict, Pareto front rows
@@ -23,6 +39,7 @@ are copied from the base gains.
 from __future__ import annotations
 
 import dataclasses
+import time
 import warnings
 from typing import Any, Callable, NamedTuple
 
@@ -32,9 +49,12 @@ import numpy as np
 
 from ..detect import core
 from ..hrc.gains import DETECTION_GAINS, step_params, validate
+from . import objective as ob
 from . import search as S
 from .evaluate import evaluate as exact
-from .rows import real_rows
+from .gains import robot_id
+from .metrics import from_traces
+from .rows import real_rows, sim_rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +70,11 @@ class TuneOptions:
         more than the start gains have there), a number (per contact-free minute), or None (not
         constrained). isolation: ``"paper"``: isolation accuracy on the loss's
         planted pushes >= the paper gains' on the same rows (None: not constrained).
+      resync: with simulated scenarios, generations between closed-loop rollouts of the CMA-ES mean.
+      polish: with simulated scenarios, the polishing figure allowed, as a multiple of the paper
+        gains' (None: not constrained). kr_scales: factors on the start gains' K_r tried closed loop
+        on the pick (:func:`choose_kr`; ``(1.0,)``: K_r kept). finalists: candidates scored again on
+        the last simulated rows (default ``2 x popsize``).
     """
 
     max_false: float | None = 0.01
@@ -63,6 +88,10 @@ class TuneOptions:
     plant_seed: int = 0
     max_episodes: Any = "base"
     isolation: str | None = "paper"
+    resync: int = 5
+    polish: float | None = 1.2
+    kr_scales: tuple = (0.5, 1.0, 2.0)
+    finalists: int | None = None
 
     def bar(self) -> float:
         if self.sensitivity is not None:
@@ -74,6 +103,21 @@ class TuneOptions:
         return float(self.max_false)
 
 
+class SimLoss(NamedTuple):
+    """Simulated scenarios in the search's loss.
+
+    Attributes:
+      prob: :class:`urhrc.tune.objective.Problem` (plant, step model, rate).
+      scen: :class:`urhrc.sim.Scenario` training rows. backend: the rollout's (None: MJX on a GPU,
+      else MuJoCo C). meta: what to write into the split (seed, size, ...).
+    """
+
+    prob: Any
+    scen: Any
+    backend: str | None = None
+    meta: Any = None
+
+
 class TuneResult(NamedTuple):
     """What :func:`tune_gains` found.
 
@@ -83,6 +127,7 @@ class TuneResult(NamedTuple):
       Pareto front (dicts: false-alarm time, delay, misses, and whether it is the pick).
       check: the check rows' scores of the pick (None without labelled recordings).
       split: what the loss and the check saw.
+      closed_loop: with simulated scenarios, :func:`choose_kr`'s table (None without).
     """
 
     gains: dict
@@ -90,31 +135,43 @@ class TuneResult(NamedTuple):
     front: list
     check: dict | None
     split: dict
+    closed_loop: Any = None
 
 
-def pooled_scores(parts: list) -> dict:
+def pooled_scores(parts: list, pooled: list | None = None) -> dict:
     """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
     several row groups (same candidates): misses, median / p95 delay [s] over every event,
-    ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes."""
+    ``false_alarm_time`` the worst recording's fraction (a group marked in ``pooled`` counts as
+    one recording: its rows' flagged time over their time without an event), ``pooled_false_alarm_time``,
+    false episodes, isolation, and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the
+    groups; NaN where none has polishing ticks)."""
+    pooled = [False] * len(parts) if pooled is None else list(pooled)
     P = np.asarray(parts[0].detections).shape[0]
     delays = np.concatenate([np.asarray(m.delays_s).reshape(P, -1) for m in parts], -1)
     fa = np.concatenate([np.asarray(m.false_alarm_time_s) for m in parts], -1)
     free = np.concatenate([np.asarray(m.time_without_event_s) for m in parts], -1)
+    worst = []
+    for m, pl in zip(parts, pooled):
+        a, b = np.asarray(m.false_alarm_time_s, float), np.asarray(m.time_without_event_s, float)
+        worst.append(a.sum(-1, keepdims=True) / np.maximum(b.sum(-1, keepdims=True), 1e-12) if pl
+                     else a / np.maximum(b, 1e-12))
     n_ev = sum(int(np.asarray(m.n_events).reshape(-1)[0]) for m in parts)
     det = np.sum(np.isfinite(delays), -1)
     # isolation: each group's accuracy weighted by its detections (groups without a labelled link: NaN, left out)
     iso = np.stack([np.asarray(m.isolation_accuracy, float) for m in parts], -1)
     wd = np.stack([np.asarray(m.detections, float) for m in parts], -1) * np.isfinite(iso)
     iso = np.where(wd.sum(-1) > 0, np.nansum(np.nan_to_num(iso) * wd, -1) / np.maximum(wd.sum(-1), 1e-12), np.nan)
+    pol = np.stack([np.asarray(m.polish_speed_rms_mm_s, float) for m in parts], -1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         med = np.nanmedian(delays, -1) if delays.shape[-1] else np.full(P, np.nan)
         p95 = np.nanpercentile(delays, 95, axis=-1) if delays.shape[-1] else np.full(P, np.nan)
+        pol = np.nanmax(pol, -1)
     return {"misses": n_ev - det, "delay_median": med, "delay_p95": p95,
-            "false_alarm_time": np.max(fa / np.maximum(free, 1e-12), -1),
+            "false_alarm_time": np.max(np.concatenate(worst, -1), -1),
             "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
             "false_episodes": sum(np.asarray(m.false_episodes) for m in parts), "isolation_accuracy": iso,
-            "free_s": free.sum(-1)}
+            "polish": pol, "free_s": free.sum(-1)}
 
 
 def paper_scores(robot, p0, scores_of, popsize: int) -> dict:
@@ -135,79 +192,270 @@ def candidates(p0, G, det):
     return pb._replace(residual=pb.residual._replace(gain=G), detection=det)
 
 
-def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | None = None) -> TuneResult:
+def plant_ft(prob) -> dict:
+    """The F/T keys of a gains file for the simulated plant of ``prob`` (tool, and the bias where the
+    plant's is given; None where each row is tared)."""
+    ft = prob.step.params.ft
+    bias = None if prob.tare is not None else np.asarray(ft.bias).tolist()
+    return {"tool_mass": float(np.asarray(ft.tool_mass)), "tool_com": np.asarray(ft.tool_com).tolist(), "ft_bias": bias}
+
+
+def _unbatch(pb, i: int = 0):
+    return jax.tree_util.tree_map(lambda a: a[i], pb)
+
+
+def choose_kr(prob, scen, p_pick, p_paper, scales, polish: float | None, score, backend=None) -> dict:
+    """K_r closed loop (module docstring): the pick ``p_pick`` (unbatched HRCParams) with its K_r times
+    each of ``scales``, and the paper gains ``p_paper``, each in one rollout of ``scen``.
+
+    ``score(rows) -> dict`` scores ``p`` on a rollout's rows (the exact evaluator; misses, false-alarm
+    time). Returns ``{"scale", "kr", "bar_mm", "rows": [...], "paper": {...}}``; the rows hold per
+    factor the polishing position error RMS / max [mm], the reorientation under a push [deg/s]
+    (:func:`urhrc.tune.metrics.from_traces`) and the exact scores on that rollout."""
+    def one(p):
+        tr = ob.closed_loop(prob, scen, p, backend=backend)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cl = from_traces(prob, tr, scen, grace=0.5)
+        rows = sim_rows(tr, scen)
+        return {"polish_rms_mm": cl["polish_pos_err_rms_mm"], "polish_max_mm": cl["polish_pos_err_max_mm"],
+                "reorient_deg_per_s": cl["reorient_deg_per_s"]}, rows
+    paper, _ = one(p_paper)
+    bar = None if polish is None or not np.isfinite(paper["polish_rms_mm"]) else polish * paper["polish_rms_mm"]
+    out = []
+    for sc in scales:
+        p = p_pick._replace(admittance=p_pick.admittance._replace(kr=p_pick.admittance.kr * sc))
+        r, rows = one(p)
+        m = score(p, rows)
+        r.update(scale=float(sc), misses=float(m["misses"]), delay_median=float(m["delay_median"]),
+                 false_alarm_time=float(m["false_alarm_time"]), isolation_accuracy=float(m["isolation_accuracy"]))
+        out.append(r)
+    best, met = pick_kr(out, bar)
+    return {"scale": best["scale"], "kr": (np.asarray(p_pick.admittance.kr) * best["scale"]).tolist(), "bar_mm": bar,
+            "met": met, "rows": out, "paper": paper}
+
+
+def pick_kr(rows: list, bar: float | None):
+    """The K_r factor of :func:`choose_kr`'s ``rows`` (dicts with ``scale``, ``polish_rms_mm``,
+    ``misses``): the largest whose polishing RMS is <= ``bar`` (None: any; NaN polishing, no
+    polishing ticks: passes) and which misses no more than factor 1 (else the first row); when none
+    passes, the one with the least polishing error. Returns ``(row, met)``."""
+    ref = next((r for r in rows if r["scale"] == 1.0), rows[0])
+    ok = [r for r in rows if (bar is None or not r["polish_rms_mm"] > bar) and r["misses"] <= ref["misses"]]
+    if ok:
+        return max(ok, key=lambda r: r["scale"]), True
+    return min(rows, key=lambda r: np.nan_to_num(r["polish_rms_mm"], nan=np.inf)), False
+
+
+def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callable | None = None,
+               sim: SimLoss | None = None, say: Callable | None = None) -> TuneResult:
     """Search the gains (module docstring).
 
     Args:
-      opts: :class:`TuneOptions`. doc: a recordings file (:func:`urhrc.detect.gate.load`).
-      base: the start gains (a gains dict with the detector keys, e.g. ``ur10e_rest.json``): the
-        search starts there, and scales its static friction band (``th_move``) and speed growth
-        (``th_vel``).
+      opts: :class:`TuneOptions`. doc: a recordings file (:func:`urhrc.detect.gate.load`), or None
+        with ``sim``.
+      base: the start gains (a gains dict; with recordings, one with the detector keys, e.g.
+        ``ur10e_rest.json``): the search starts there, and scales its static friction band
+        (``th_move``) and speed growth (``th_vel``).
       progress: ``f(generation, best objective, wall s)``.
+      sim: :class:`SimLoss`: simulated scenarios in the loss too (or alone, ``doc`` None).
+      say: ``f(str)`` for messages of the closed-loop stages.
     """
     bar = opts.bar()
-    loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed)
-    try:
-        chk = real_rows(doc, labelled=True)
-    except ValueError:
-        chk = None
-    robot, gs = core.resolve(loss.robot, base)
+    if doc is None and sim is None:
+        raise ValueError("nothing to search on: give the robot's recordings (--real) or simulated scenarios")
+    say = say or (lambda m: None)
+    groups = []      # (rows, robot, rate, base gains, admittance, pooled)
+    loss = chk = None
+    if doc is not None:
+        loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed)
+        try:
+            chk = real_rows(doc, labelled=True)
+        except ValueError:
+            chk = None
+        robot, gs = core.resolve(loss.robot, base)
+    else:
+        prob = sim.prob
+        robot = prob.model
+        gs = validate({**{k: v for k, v in dict(base).items() if k not in ("metrics", "robot")}, **plant_ft(prob)},
+                      robot.n)
     p0 = step_params(gs, robot.n)
     det0 = p0.detection
     band = np.asarray(gs["th_move"], float)
     vel = np.asarray(gs["th_vel"], float)
-    if not np.any(band > 0):
+    if doc is not None and not np.any(band > 0):
         raise ValueError("base gains: 'th_move' is 0 on every joint; fix: start from gains with the static friction "
                          "band (e.g. data/gains/ur10e_rest.json)")
-    def scores_of(pb, groups):
-        return pooled_scores([exact(robot, pb, g, rate=loss.rate, base=gs, admittance=False) for g in groups])
+    if loss is not None:
+        for g in loss.groups:
+            groups.append([g, robot, loss.rate, gs, False, False])
+    n_real = len(groups)
+    sim_state = {}
+    if sim is not None:
+        prob = sim.prob
+        gsim = validate({**{k: v for k, v in gs.items() if k not in ("metrics", "robot")}, **plant_ft(prob)}, robot.n)
+        p0s = step_params(gsim, prob.model.n)._replace(ft=prob.step.params.ft)
+        groups.append([None, prob.model, prob.rate, gsim, opts.polish is not None, True])
+        sim_state.update(prob=prob, gsim=gsim, p0s=p0s, rollouts=0, rollout_s=0.0)
 
-    def scores(x, groups):
+    def score_group(g, pb):
+        rows, rob, rate, b, adm, _ = g
+        return exact(rob, pb, rows, rate=rate, base=b, admittance=adm)
+
+    def scores_of(pb_real, pb_sim):
+        parts = [score_group(g, pb_real if k < n_real else pb_sim) for k, g in enumerate(groups)]
+        return pooled_scores(parts, [g[5] for g in groups])
+
+    def batches(x):
         G, det = S.decode(jnp.asarray(x, jnp.zeros(()).dtype), det0, band, vel, robot.n)
-        return scores_of(candidates(p0, G, det), groups)
+        pr = candidates(p0, G, det)
+        ps = candidates(sim_state["p0s"], G, det) if sim is not None else None
+        return pr, ps
 
-    evaluate = lambda x: scores(x, loss.groups)  # noqa: E731
+    def evaluate(x):
+        return scores_of(*batches(x))
+
+    def closed_params(x):
+        """Unbatched closed-loop HRCParams of candidate x (d,)."""
+        return _unbatch(batches(np.asarray(x)[None])[1])
+
+    def paper_batch(simulated: bool, P: int):
+        """The paper gains (:func:`paper_scores`) in the structure of the real (p0) or simulated rows' params."""
+        if simulated:
+            pp = step_params(validate(plant_ft(sim.prob), robot.n), robot.n)._replace(ft=sim.prob.step.params.ft)
+        else:
+            pp = step_params(validate({}, robot.n), robot.n)
+        like = sim_state["p0s"] if simulated else p0
+        pp = jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, jnp.asarray(b).dtype).reshape(jnp.shape(b)), pp, like)
+        return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (P,) + jnp.shape(x)), pp)
+
+    def paper_now():
+        pr = paper_batch(False, opts.popsize)
+        ps = paper_batch(True, opts.popsize) if sim is not None else None
+        return {k: float(np.asarray(v)[0]) for k, v in scores_of(pr, ps).items()}
+
+    limits, paper, start = {}, None, None
+
+    def set_limits():
+        nonlocal paper
+        if opts.isolation == "paper" or opts.max_episodes is not None or (sim is not None and opts.polish):
+            paper = paper_now()
+        if opts.isolation == "paper":
+            iso = paper["isolation_accuracy"]
+            if np.isfinite(iso) and iso > 0:
+                limits["min_isolation"] = iso
+        elif opts.isolation is not None:
+            raise ValueError(f"isolation {opts.isolation!r}: expected 'paper' or None")
+        if sim is not None and opts.polish and np.isfinite(paper.get("polish", np.nan)) and paper["polish"] > 0:
+            limits["max_polish"] = float(opts.polish) * paper["polish"]
+
+    def rollout(x, why):
+        t0 = time.perf_counter()
+        tr = ob.closed_loop(sim.prob, sim.scen, closed_params(x), backend=sim.backend)
+        groups[-1][0] = sim_rows(tr, sim.scen)
+        sim_state["rollouts"] += 1
+        sim_state["rollout_s"] += time.perf_counter() - t0
+        say(f"closed-loop rollout {sim_state['rollouts']} ({why}): {sim.scen.n} scenarios, "
+            f"{time.perf_counter() - t0:.1f} s")
+
     x0 = S.encode(S.base_values(gs, gs), robot.n)
-    limits, paper = {}, None
-    if opts.isolation == "paper" or opts.max_episodes is not None:
-        paper = paper_scores(robot, p0, lambda pb: scores_of(pb, loss.groups), opts.popsize)
-    start = None
+    if sim is not None:
+        rollout(x0, "the start gains")
+    set_limits()
     if opts.max_episodes == "base":
         start = {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
         limits["max_episodes"] = start["false_episodes"]
     elif opts.max_episodes is not None:
         limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
-    if opts.isolation == "paper":
-        iso = paper["isolation_accuracy"]
-        if np.isfinite(iso) and iso > 0:
-            limits["min_isolation"] = iso
-    elif opts.isolation is not None:
-        raise ValueError(f"isolation {opts.isolation!r}: expected 'paper' or None")
+
+    def resync(xm):
+        rollout(xm, "the CMA-ES mean")
+        set_limits()
+
+    n_events = (loss.n_events if loss is not None else 0) + (
+        int(np.asarray(groups[-1][0].ev_valid).sum()) if sim is not None else 0)
     sopts = S.SearchOptions(max_false=bar, generations=opts.generations, popsize=opts.popsize, sigma=opts.sigma,
                             seed=opts.seed, strategy=opts.strategy, x0=x0, limits=limits or None)
-    res = S.search(evaluate, S.dims(robot.n), loss.n_events, sopts, progress)
-    b = res.best
-    front = S.pareto(res)
-    rows = [{"false_alarm_time": float(res.metrics["false_alarm_time"][i]),
-             "pooled_false_alarm_time": float(res.metrics["pooled_false_alarm_time"][i]),
-             "delay_median_ms": float(1e3 * res.metrics["delay_median"][i]), "misses": int(res.metrics["misses"][i]),
+    if sopts.limits is None:
+        sopts = dataclasses.replace(sopts, limits=limits)          # the same dict: resync may fill it
+    res = S.search(evaluate, S.dims(robot.n), n_events, sopts, progress,
+                   resync=resync if sim is not None else None, every=max(int(opts.resync), 0))
+    pick_from = res
+    closed = None
+    if sim is not None:
+        # the rows changed with each rollout: the best candidates scored again on the last rows
+        K = int(opts.finalists or 2 * opts.popsize)
+        order = np.argsort(res.f, kind="stable")
+        keep, seen = [], set()
+        for i in order:
+            key = tuple(np.round(res.x[i], 9))
+            if key not in seen:
+                seen.add(key)
+                keep.append(i)
+            if len(keep) == K:
+                break
+        xf = res.x[keep]
+        ms = []
+        for a in range(0, len(xf), opts.popsize):
+            xb = xf[a:a + opts.popsize]
+            pad = opts.popsize - len(xb)
+            m = evaluate(np.concatenate([xb, np.repeat(xb[-1:], pad, 0)]) if pad else xb)
+            ms.append({k: np.asarray(v)[:len(xb)] for k, v in m.items()})
+        mf = {k: np.concatenate([m[k] for m in ms]) for k in ms[0]}
+        ff = S.objective(mf, n_events, bar, limits)
+        pick_from = S.SearchResult(x=xf, metrics=mf, f=ff, best=int(np.argmin(ff)), history=res.history,
+                                   wall_s=res.wall_s, n_events=n_events, limits=dict(limits))
+    b = pick_from.best
+    front = S.pareto(pick_from)
+    rows = [{"false_alarm_time": float(pick_from.metrics["false_alarm_time"][i]),
+             "pooled_false_alarm_time": float(pick_from.metrics["pooled_false_alarm_time"][i]),
+             "delay_median_ms": float(1e3 * pick_from.metrics["delay_median"][i]),
+             "misses": int(pick_from.metrics["misses"][i]),
              "pick": bool(i == b), "index": int(i)} for i in front]
-    gains = S.gains_of(res.x[b], gs, {k: gs[k] for k in DETECTION_GAINS if k in gs}, band, vel, robot.n)
+    gains = S.gains_of(pick_from.x[b], gs, {k: gs[k] for k in DETECTION_GAINS if k in gs}, band, vel, robot.n)
+    if sim is not None:
+        t0 = time.perf_counter()
+        say(f"K_r closed loop on the pick: factors {', '.join(f'{s:g}' for s in opts.kr_scales)} and the paper gains")
+
+        def score(p, rows_):
+            groups[-1][0] = rows_
+            pb = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (opts.popsize,) + jnp.shape(a)), p)
+            parts = [score_group(groups[-1], pb)]
+            return {k: float(np.asarray(v)[0]) for k, v in pooled_scores(parts, [True]).items()}
+        pp = _unbatch(paper_batch(True, 1))
+        closed = choose_kr(sim.prob, sim.scen, closed_params(pick_from.x[b]), pp, opts.kr_scales, opts.polish, score,
+                           sim.backend)
+        closed["wall_s"] = time.perf_counter() - t0
+        gains["kr"] = [float(f"{v:.4g}") for v in closed["kr"]]
+        gains["robot"] = robot_id(sim.prob.model)
+        pol = ", ".join("x{:g}: {:.4f}".format(r["scale"], r["polish_rms_mm"]) for r in closed["rows"])
+        say(f"K_r x {closed['scale']:g} (polishing RMS {pol} mm; paper {closed['paper']['polish_rms_mm']:.4f} mm, "
+            f"bar {closed['bar_mm']} mm), {closed['wall_s']:.0f} s")
     check = None
     if chk is not None and chk.rate == loss.rate:
-        cm = scores(res.x[b:b + 1], chk.groups)
+        G, det = S.decode(jnp.asarray(pick_from.x[b:b + 1], jnp.zeros(()).dtype), det0, band, vel, robot.n)
+        cm = pooled_scores([exact(robot, candidates(p0, G, det), g, rate=loss.rate, base=gs, admittance=False)
+                            for g in chk.groups])
         check = {k: float(v[0]) for k, v in cm.items()}
-    split = {"loss": loss.split, "check": None if chk is None else chk.split,
+    sim_split = None
+    if sim is not None:
+        sim_split = {"scenarios": sim.scen.n, "duration_s": float(sim.scen.duration), "rate": sim.prob.rate,
+                     "events": int(np.asarray(groups[-1][0].ev_valid).sum()), "rollouts": sim_state["rollouts"],
+                     "resync_generations": opts.resync, **(sim.meta or {})}
+    split = {"loss": None if loss is None else loss.split, "sim": sim_split,
+             "check": None if chk is None else chk.split,
              "note": "the check's recordings are scored once, after the pick; never in the loss"}
-    m = res.metrics
+    m = pick_from.metrics
     gains["metrics"] = {"loss": {k: float(v[b]) for k, v in m.items()}, "check_rows": check, "split": split,
+                        "closed_loop": closed,
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
-                                   "isolation": opts.isolation, "limits": limits, "paper_on_loss": paper,
-                                   "start_on_loss": start,
+                                   "isolation": opts.isolation, "polish": opts.polish if sim is not None else None,
+                                   "limits": dict(limits), "paper_on_loss": paper,
+                                   "start_on_loss": start, "rollout_s": sim_state.get("rollout_s"),
                                    "evaluated": int(len(res.f)), "wall_s": res.wall_s}}
-    return TuneResult(gains=gains, search=res, front=rows, check=check, split=split)
+    return TuneResult(gains=gains, search=res, front=rows, check=check, split=split, closed_loop=closed)
 
 
 def front_table(rows: list) -> str:
