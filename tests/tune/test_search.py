@@ -114,10 +114,10 @@ def test_encode_is_the_inverse_of_values():
         np.testing.assert_allclose(np.asarray(back[name]), np.broadcast_to(vals[name], np.shape(back[name])), rtol=1e-6)
 
 
-def test_search_command_needs_the_loss_recordings(capsys):
+def test_search_command_needs_some_loss_rows(capsys):
     from urhrc.commands.tune import main_tune
-    assert main_tune(["--method", "search"]) == 2
-    assert "--method search needs --real" in capsys.readouterr().err
+    assert main_tune(["--method", "search", "--sim", "no"]) == 2
+    assert "--method search --sim no needs --real" in capsys.readouterr().err
 
 
 def test_objective_limits_in_closed_form():
