@@ -357,6 +357,9 @@ def _tune_search(a, rep) -> int:
             print(f"  K_r x {r['scale']:g}: polishing RMS {r['polish_rms_mm']:.4f} mm (max {r['polish_max_mm']:.3f}), "
                   f"reorientation {r['reorient_deg_per_s']:.1f} deg/s, {r['misses']:.0f} missed"
                   f"{'  <- chosen' if r['scale'] == c['scale'] else ''}")
+        if not c["met"]:
+            print(f"urhrc tune: WARNING: no K_r factor keeps the polishing error within {a.polish} x the paper gains' "
+                  "(the least error was chosen)", file=sys.stderr)
     if held_tab is not None:
         print(f"\nheld-out simulated scenarios ({a.held_out}, seed {a.seed + 1000}), closed loop:\n" + held_tab[1])
         if a.table:

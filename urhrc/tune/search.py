@@ -144,8 +144,11 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     """The scalar to minimise per candidate (module docstring); ``m``: ``misses``, ``delay_median``
     [s] (NaN: nothing detected), ``false_alarm_time`` (the largest per-recording fraction), each (P,).
 
-    ``limits`` adds constraints of the same form (10 per relative excess), each taken only where
-    its metric is in ``m``:
+    ``limits`` adds constraints of the same form (``weight`` per relative excess, ``limits["weight"]``,
+    default 10), each taken only where its metric is in ``m``; the weight also multiplies the
+    false-alarm term. With many events in the loss (simulated rows) a weight of 10 lets the
+    search buy misses with a broken constraint: the workflow then sets ``weight = n_events + 1``
+    (a constraint outranks every miss).
 
     * ``max_episodes``: false episodes (``m["false_episodes"]``, summed over the loss's rows) <=
       this count: ``10 relu((episodes + 1) / (max_episodes + 1) - 1)``;
@@ -157,17 +160,18 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     d = np.asarray(m["delay_median"], float)
     d = np.where(np.isfinite(d), d, 1.0)
     fa = np.asarray(m["false_alarm_time"], float)
-    f = misses + d + 10.0 * np.maximum(fa / max_false - 1.0, 0.0)
     lim = limits or {}
+    w = float(lim.get("weight") or 10.0)
+    f = misses + d + w * np.maximum(fa / max_false - 1.0, 0.0)
     if lim.get("max_episodes") is not None and "false_episodes" in m:
         e = np.asarray(m["false_episodes"], float)
-        f = f + 10.0 * np.maximum((e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0, 0.0)
+        f = f + w * np.maximum((e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0, 0.0)
     if lim.get("min_isolation") and "isolation_accuracy" in m:
         iso = np.nan_to_num(np.asarray(m["isolation_accuracy"], float), nan=0.0)
-        f = f + 10.0 * np.maximum(1.0 - iso / float(lim["min_isolation"]), 0.0)
+        f = f + w * np.maximum(1.0 - iso / float(lim["min_isolation"]), 0.0)
     if lim.get("max_polish") and "polish" in m:
         pol = np.nan_to_num(np.asarray(m["polish"], float), nan=0.0)
-        f = f + 10.0 * np.maximum(pol / float(lim["max_polish"]) - 1.0, 0.0)
+        f = f + w * np.maximum(pol / float(lim["max_polish"]) - 1.0, 0.0)
     return f
 
 

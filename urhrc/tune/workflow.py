@@ -374,6 +374,8 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
 
     n_events = (loss.n_events if loss is not None else 0) + (
         int(np.asarray(groups[-1][0].ev_valid).sum()) if sim is not None else 0)
+    if sim is not None:
+        limits["weight"] = float(max(10, n_events + 1))     # a broken constraint outranks every miss
     sopts = S.SearchOptions(max_false=bar, generations=opts.generations, popsize=opts.popsize, sigma=opts.sigma,
                             seed=opts.seed, strategy=opts.strategy, x0=x0, limits=limits or None)
     if sopts.limits is None:
