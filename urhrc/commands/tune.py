@@ -351,13 +351,17 @@ def _tune_search(a, rep) -> int:
               f"{pp['false_episodes']:.0f} false episode(s); limits {S_['limits']}")
     if res.closed_loop is not None:
         c = res.closed_loop
-        print(f"\nK_r closed loop on the pick (training scenarios; polishing bar {c['bar_mm']} mm = "
+        bar_s = "none" if c["bar_mm"] is None else f"{c['bar_mm']:.4f} mm"
+        print(f"\nK_r closed loop on the pick (training scenarios; polishing bar {bar_s} = "
               f"{a.polish} x the paper gains' {c['paper']['polish_rms_mm']:.4f} mm):")
         for r in c["rows"]:
             print(f"  K_r x {r['scale']:g}: polishing RMS {r['polish_rms_mm']:.4f} mm (max {r['polish_max_mm']:.3f}), "
                   f"reorientation {r['reorient_deg_per_s']:.1f} deg/s, {r['misses']:.0f} missed"
                   f"{'  <- chosen' if r['scale'] == c['scale'] else ''}")
-        if not c["met"]:
+        if not c["met"] and c["bar_mm"] is None:
+            print("urhrc tune: warning: the training scenarios have no contact-free polishing ticks on holding rows; "
+                  "K_r kept at the start gains' (more --scenarios)", file=sys.stderr)
+        elif not c["met"]:
             print(f"urhrc tune: WARNING: no K_r factor keeps the polishing error within {a.polish} x the paper gains' "
                   "(the least error was chosen)", file=sys.stderr)
     if held_tab is not None:

@@ -221,7 +221,8 @@ def choose_kr(prob, scen, p_pick, p_paper, scales, polish: float | None, score, 
         return {"polish_rms_mm": cl["polish_pos_err_rms_mm"], "polish_max_mm": cl["polish_pos_err_max_mm"],
                 "reorient_deg_per_s": cl["reorient_deg_per_s"]}, rows
     paper, _ = one(p_paper)
-    bar = None if polish is None or not np.isfinite(paper["polish_rms_mm"]) else polish * paper["polish_rms_mm"]
+    unseen = polish is not None and not np.isfinite(paper["polish_rms_mm"])    # no polishing ticks in these rows
+    bar = None if polish is None or unseen else polish * paper["polish_rms_mm"]
     out = []
     for sc in scales:
         p = p_pick._replace(admittance=p_pick.admittance._replace(kr=p_pick.admittance.kr * sc))
@@ -230,7 +231,10 @@ def choose_kr(prob, scen, p_pick, p_paper, scales, polish: float | None, score, 
         r.update(scale=float(sc), misses=float(m["misses"]), delay_median=float(m["delay_median"]),
                  false_alarm_time=float(m["false_alarm_time"]), isolation_accuracy=float(m["isolation_accuracy"]))
         out.append(r)
-    best, met = pick_kr(out, bar)
+    if unseen:          # nothing to hold K_r to: keep the start gains' (factor 1, else the first)
+        best, met = next((r for r in out if r["scale"] == 1.0), out[0]), False
+    else:
+        best, met = pick_kr(out, bar)
     return {"scale": best["scale"], "kr": (np.asarray(p_pick.admittance.kr) * best["scale"]).tolist(), "bar_mm": bar,
             "met": met, "rows": out, "paper": paper}
 
