@@ -13,8 +13,9 @@ detection threshold that goes with the paper's gains on joint 2 to below it on e
 Smaller than the README's chain to keep the suite's time: ``diagnose --add`` fits the effect on
 the excitation run alone (its joint 2 reverses often enough to fix fh, 0.56 A), so one joint-2
 run, never fitted on, is the held-out recording (the README records two and fits on one); tune
-runs one 0.5 s scenario for one iteration (only its file is checked, through export). Most of the
-time is tracing and compiling, once per command (about 80 s on 2 loaded cores, was 120 s).
+runs the search on one 0.5 s scenario for two generations of four (only its file is checked,
+through export). Most of the time is tracing and compiling, once per command (about 80 s on 2
+loaded cores, was 120 s, before the search replaced the gradient tune here).
 """
 import json
 import os
@@ -54,7 +55,8 @@ def chain(tmp_path_factory):
          "--robot", "ur10", "--memory-friction", "off", "--iters", 40, "--out", d / "m1", "--quiet")
     # fitted on the excitation run only: held.csv (joint 2 alone, rests between moves) is not seen by any fit
     _run("diagnose", d / "exc.csv", "--robot", d / "m1", "--add", "memory_friction:joint=2", "--out", d / "m2")
-    _run("tune", "--robot", d / "m2", "--plant-effect", EFFECT, "--scenarios", 1, "--duration", 0.5, "--iters", 1,
+    _run("tune", "--robot", d / "m2", "--plant-effect", EFFECT, "--scenarios", 1, "--duration", 0.5, "--generations", 2,
+         "--popsize", 4, "--kr-scales", 1,
          "--rate", 125, "--out", d / "gains.json", "--no-progress", "--quiet")
     for m in ("m1", "m2"):
         _run("export", "--robot", d / m, "--gains", d / "gains.json", "--rate", 125, "--out", d / f"{m}.urhrc",

@@ -54,7 +54,7 @@ def test_pick_kr_takes_the_largest_factor_within_the_polishing_bar():
     assert pick_kr([{"scale": 1.0, "polish_rms_mm": NAN, "misses": 0}], 0.05)[1]
 
 
-@pytest.mark.slow          # one tiny search by CLI: rollouts, the evaluator and the closed-loop K_r stage (~90 s on 2 cores)
+@pytest.mark.slow          # one tiny search by CLI: rollouts, the evaluator, the K_r stage (72 s of CPU; 194 s at load 10)
 def test_search_over_simulated_scenarios_by_cli(tmp_path, capsys):
     """``urhrc tune`` (search, the default) on simulated scenarios only: the file's split names them,
     and the closed-loop K_r table's figures for the chosen factor agree with the closed-loop step's own
