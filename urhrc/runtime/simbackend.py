@@ -29,6 +29,10 @@ from ..sim.plant import Plant
 from ..sim.csim import CSim
 from ..sim.truth import paper_truth
 
+#: the contact torque of one ``Contact`` per control period, compiled once per link dtype and
+#: moment kind (eager it was ~0.1 s a call: 60 JAX operations dispatched one by one)
+_contact_torque_jit = jax.jit(contact_torque)
+
 #: the paper's desired end-effector position (Section 5) [m]
 PAPER_PD = np.array([-0.07, 0.89, 0.31])
 #: a non-singular UR10 pose used as the IK seed [rad]
@@ -190,7 +194,7 @@ class PlantDriver:
             fl = np.asarray(r.flange, float)
             link, point = r.n, fl[:3, :3] @ point + fl[:3, 3]
         with jax.enable_x64(True):
-            return np.asarray(contact_torque(r, np.asarray(self.q, np.float64), link, point,
+            return np.asarray(_contact_torque_jit(r, np.asarray(self.q, np.float64), link, point,
                                              np.asarray(contact.force, np.float64),
                                              None if contact.moment is None else np.asarray(contact.moment, float)))
 
