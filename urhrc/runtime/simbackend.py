@@ -19,6 +19,7 @@ Units: m, rad, s, N, N m, A.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -61,15 +62,22 @@ def plant_robot(truth=None):
     return (paper_truth() if truth is None else truth).loaded_robot()
 
 
-def ik_position(robot, p_d, q0=SEED_Q, iters=50):
-    """A few damped least-squares iterations on the flange position only (3 of 6 DOF)."""
-    q = jnp.asarray(q0, float)
-    for _ in range(iters):
-        p = flange_pose(robot, q)[:3, 3]
-        e = jnp.asarray(p_d) - p
+@partial(jax.jit, static_argnames="iters")
+def _ik_position(robot, p_d, q0, iters):
+    def body(_, q):
+        e = p_d - flange_pose(robot, q)[:3, 3]
         J = linear_jacobian(robot, q)
-        q = q + J.T @ jnp.linalg.solve(J @ J.T + 1e-6 * jnp.eye(3), e)
-    return np.asarray(q)
+        return q + J.T @ jnp.linalg.solve(J @ J.T + 1e-6 * jnp.eye(3, dtype=q.dtype), e)
+    return jax.lax.fori_loop(0, iters, body, q0)
+
+
+def ik_position(robot, p_d, q0=SEED_Q, iters=50):
+    """A few damped least-squares iterations on the flange position only (3 of 6 DOF).
+
+    p_d: (3,) the flange position [m]; q0: (6,) the seed [rad]. Returns q (6,) [rad], numpy.
+    One compiled loop (eager, the 50 iterations dispatched ~15,000 JAX operations: 4 s a call)."""
+    q0 = jnp.asarray(q0, float)
+    return np.asarray(_ik_position(robot, jnp.asarray(p_d, q0.dtype), q0, int(iters)))
 
 
 def plant_loads(contacts):
