@@ -134,3 +134,41 @@ def test_a_program_whose_serialised_form_fails_is_never_written(store, monkeypat
         got = np.asarray(fn(robot, qd))
     np.testing.assert_allclose(got, _eq23(robot, qd), rtol=1e-12, atol=1e-12)
     assert list(store.iterdir()) == []
+
+
+_CHILD = """
+import sys, jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+from urhrc.model import programs
+from urhrc.model.catalog import ur10
+from urhrc.model.evaluate import _friction
+qd = np.linspace(-2, 2, 42).reshape(7, 6)
+out = np.asarray(programs.stored(_friction, "test_cache_hit")(ur10(), qd))
+print("BLOBS", len(list(programs.store_dir().glob("test_cache_hit-*"))), repr(out.tobytes().hex()[:64]))
+"""
+
+
+def test_a_program_the_persistent_cache_answers_is_still_stored(tmp_path):
+    """A fresh process whose compile is answered by JAX's persistent cache (the blob was removed, or
+    a source edit changed the program's key but not its text) still stores the program: the
+    executable JAX's cache gives back does not survive serialisation on XLA:CPU, so the store
+    compiles once more under a name of its own. Same numbers in both processes."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "URHRC_NO_PROGRAM_STORE")}
+    cache = tmp_path / "cache"
+    run = lambda: subprocess.run([sys.executable, "-c", _CHILD, str(cache)], env=env, capture_output=True,  # noqa: E731
+                                 text=True, timeout=300)
+    first = run()
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert first.stdout.split()[-2] == "1", first.stdout
+    for blob in (cache / "urhrc-programs").glob("test_cache_hit-*"):
+        blob.unlink()                              # the persistent cache keeps the program's text
+    second = run()
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert second.stdout.split()[-2] == "1", second.stdout        # stored again
+    assert second.stdout.split()[-1] == first.stdout.split()[-1]  # the same numbers

@@ -104,7 +104,12 @@ def stored(fn, name: str, sources=()):
             remove_blob(folder, key)             # a stored program that does not run here: drop it
         prog = _compile(fn, tdef, leaves)
         out = prog(*leaves)
-        _save(folder, key, prog, leaves, out)
+        if not _save(folder, key, prog, leaves, out):
+            # an executable that JAX's persistent cache gave back does not survive serialisation
+            # (XLA:CPU: "Function ... not found"): compile once more under a name of its own, which
+            # the cache has not seen, and keep that one (else every fresh process re-traces)
+            fresh = _compile(fn, tdef, leaves, unique=key + "_" + os.urandom(4).hex())
+            _save(folder, key, fresh, leaves, out)
         _MEM[key] = prog
         return out
 
@@ -123,9 +128,13 @@ def _load(folder, key):
         return None
 
 
-def _compile(fn, tdef, leaves):
+def _compile(fn, tdef, leaves, unique: str | None = None):
+    """``fn`` compiled for these leaves; ``unique``: a name for the program (its module name, part of
+    the persistent cache's key), so that the compile is not answered from that cache."""
     def flat(*xs):
         return fn(*jax.tree_util.tree_unflatten(tdef, xs))
+    if unique is not None:
+        flat.__name__ = flat.__qualname__ = "urhrc_program_" + "".join(c if c.isalnum() else "_" for c in unique)
     return jax.jit(flat).lower(*leaves).compile()
 
 
@@ -138,18 +147,20 @@ def _run_checked(prog, leaves):
         return None
 
 
-def _save(folder, key, prog, leaves, out):
+def _save(folder, key, prog, leaves, out) -> bool:
     """Keep ``prog`` on disk only if its serialised form loads back and gives ``out`` bit for bit
-    on these arguments (a blob that would fail or differ in the next process is never written)."""
+    on these arguments (a blob that would fail or differ in the next process is never written).
+    Returns whether it passed that check (the write itself may still fail: a read-only disk)."""
     try:
         payload = serialize_executable.serialize(prog)
         back = serialize_executable.deserialize_and_load(*payload)
     except Exception:            # noqa: BLE001 - a program that cannot be serialised stays in memory only
-        return
+        return False
     got = _run_checked(back, leaves)
     if got is None:
-        return
+        return False
     a, b = jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(got)
     if len(a) != len(b) or not all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True) for x, y in zip(a, b)):
-        return
+        return False
     write_blob(folder, key, pickle.dumps(payload))
+    return True
