@@ -19,6 +19,7 @@ Units: m, rad, s, N, N m, A.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,10 @@ from ..model.kinematics import contact_torque, dh_transform, flange_pose, linear
 from ..sim.plant import Plant
 from ..sim.csim import CSim
 from ..sim.truth import paper_truth
+
+#: the contact torque of one ``Contact`` per control period, compiled once per link dtype and
+#: moment kind (eager it was ~0.1 s a call: 60 JAX operations dispatched one by one)
+_contact_torque_jit = jax.jit(contact_torque)
 
 #: the paper's desired end-effector position (Section 5) [m]
 PAPER_PD = np.array([-0.07, 0.89, 0.31])
@@ -57,15 +62,22 @@ def plant_robot(truth=None):
     return (paper_truth() if truth is None else truth).loaded_robot()
 
 
-def ik_position(robot, p_d, q0=SEED_Q, iters=50):
-    """A few damped least-squares iterations on the flange position only (3 of 6 DOF)."""
-    q = jnp.asarray(q0, float)
-    for _ in range(iters):
-        p = flange_pose(robot, q)[:3, 3]
-        e = jnp.asarray(p_d) - p
+@partial(jax.jit, static_argnames="iters")
+def _ik_position(robot, p_d, q0, iters):
+    def body(_, q):
+        e = p_d - flange_pose(robot, q)[:3, 3]
         J = linear_jacobian(robot, q)
-        q = q + J.T @ jnp.linalg.solve(J @ J.T + 1e-6 * jnp.eye(3), e)
-    return np.asarray(q)
+        return q + J.T @ jnp.linalg.solve(J @ J.T + 1e-6 * jnp.eye(3, dtype=q.dtype), e)
+    return jax.lax.fori_loop(0, iters, body, q0)
+
+
+def ik_position(robot, p_d, q0=SEED_Q, iters=50):
+    """A few damped least-squares iterations on the flange position only (3 of 6 DOF).
+
+    p_d: (3,) the flange position [m]; q0: (6,) the seed [rad]. Returns q (6,) [rad], numpy.
+    One compiled loop (eager, the 50 iterations dispatched ~15,000 JAX operations: 4 s a call)."""
+    q0 = jnp.asarray(q0, float)
+    return np.asarray(_ik_position(robot, jnp.asarray(p_d, q0.dtype), q0, int(iters)))
 
 
 def plant_loads(contacts):
@@ -190,7 +202,7 @@ class PlantDriver:
             fl = np.asarray(r.flange, float)
             link, point = r.n, fl[:3, :3] @ point + fl[:3, 3]
         with jax.enable_x64(True):
-            return np.asarray(contact_torque(r, np.asarray(self.q, np.float64), link, point,
+            return np.asarray(_contact_torque_jit(r, np.asarray(self.q, np.float64), link, point,
                                              np.asarray(contact.force, np.float64),
                                              None if contact.moment is None else np.asarray(contact.moment, float)))
 
