@@ -177,6 +177,13 @@ def main_tune(argv=None) -> int:
     p.add_argument("--isolation", default="paper", choices=["paper", "none"],
                    help="--method search: paper (default): isolation accuracy on the loss's planted pushes >= the "
                         "paper gains' on the same rows; none: not constrained")
+    p.add_argument("--plant-draws", type=positive(int), default=1, metavar="N",
+                   help="--method search: each rest recording enters the loss N times, each copy with its own "
+                        "--real-pushes planted pushes (the copies count as one recording for the false-alarm bar)")
+    p.add_argument("--miss-weight", default="count", choices=["count", "band"],
+                   help="--method search: count (default): each missed push costs 1, the delay is the median over every "
+                        "push; band: a miss costs min(1, peak torque / static friction band), the delay is the median "
+                        "over the pushes beyond the band")
     p.add_argument("--check-max-false", type=positive(float, zero=True), default=None,
                    help="--method search --check: the false-alarm bar of the check (default --max-false); lets the "
                         "search keep a margin under the bar the held-out recordings are held to")
@@ -239,7 +246,8 @@ def _tune_search(a, rep) -> int:
         base = load_gains(base_path)
         opts = TuneOptions(max_false=a.max_false, sensitivity=a.sensitivity, generations=a.generations,
                            popsize=a.popsize, seed=a.seed, pushes=a.real_pushes, max_episodes=a.max_episodes,
-                           isolation=None if a.isolation == "none" else a.isolation)
+                           isolation=None if a.isolation == "none" else a.isolation, draws=a.plant_draws,
+                           miss_weight=a.miss_weight)
         bar = opts.bar()
         check_bar = bar if a.check_max_false is None else float(a.check_max_false)
     except (ValueError, OSError) as exc:
@@ -262,7 +270,8 @@ def _tune_search(a, rep) -> int:
                                  "recordings": checked, "failed": bad}
     g["notes"] = (f"picked by `urhrc tune --method search` (evosax {opts.strategy}, {a.generations} x {a.popsize} "
                   f"candidates, exact scores of the hard detector; false-alarm time <= {bar:g} on each loss recording, "
-                  f"false episodes {a.max_episodes}, isolation {a.isolation}) on the contact-free recordings of {a.real} "
+                  f"false episodes {a.max_episodes}, isolation {a.isolation}, {a.plant_draws} draw(s) of "
+                  f"{a.real_pushes} pushes per rest recording, misses weighted by {a.miss_weight}) on the contact-free recordings of {a.real} "
                   f"with planted pushes, started from {os.path.relpath(base_path)}; the labelled recordings are scored "
                   "once after the pick (metrics.check), never in the loss (metrics.split). docs/tuning.md.")
     save_gains(a.out, g)
@@ -270,7 +279,10 @@ def _tune_search(a, rep) -> int:
     L = g["metrics"]["loss"]
     print(f"\npick: {L['misses']:.0f} missed of {res.search.n_events}, median delay {1e3 * L['delay_median']:.0f} ms, "
           f"worst recording {100 * L['false_alarm_time']:.2f} %, pooled {100 * L['pooled_false_alarm_time']:.2f} %, "
-          f"{L['false_episodes']:.0f} false episode(s), isolation {L['isolation_accuracy']:.3f}")
+          f"{L['false_episodes']:.3g} false episode(s), isolation {L['isolation_accuracy']:.3f}")
+    if "miss_cost" in L:
+        print(f"      weighted misses {L['miss_cost']:.3f}, median delay over the {L['strong_events']:.0f} pushes beyond "
+              f"the friction band {1e3 * L['delay_strong']:.0f} ms")
     S_ = g["metrics"]["search"]
     if S_.get("paper_on_loss"):
         pp = S_["paper_on_loss"]

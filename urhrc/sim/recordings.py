@@ -286,7 +286,8 @@ def plant_push(arrays: dict, robot, t0: float, link: int, point, force, rise=0.2
       tremor: relative force fluctuation of a hand (white noise, low-passed at ~3 Hz).
 
     Returns:
-      ``(arrays, event)``: the event is ``{"t_start": t0, "t_end": end of the fall, "link": link}``.
+      ``(arrays, event)``: the event is ``{"t_start": t0, "t_end": end of the fall, "link": link,
+      "tau": the peak joint torque (n,) [N m] the push applies}``.
     """
     t = np.asarray(arrays["t"], float)
     q0 = np.asarray(arrays["q"][0])
@@ -318,4 +319,4 @@ def plant_push(arrays: dict, robot, t0: float, link: int, point, force, rise=0.2
         if rebound > 0:
             s = s - post * np.exp(-after / rebound_tau)
         out["qd"] = out["qd"] + yield_speed * s[:, None] * (loaded * np.sign(tau))[None, :]
-    return out, {"t_start": float(t0), "t_end": float(t_end), "link": int(link)}
+    return out, {"t_start": float(t0), "t_end": float(t_end), "link": int(link), "tau": tau.tolist()}

@@ -94,6 +94,7 @@ class Metrics(NamedTuple):
       delays_s: (P, R, E) [s] per event, NaN where missed or padding.
       event_links: (P, R, E) int32 the isolated link of the episode that detected each event (0:
         missed or padding; compare with ``rows.ev_link`` for isolation per link).
+      row_false_episodes: (P, R) int32 false episodes per row.
     """
 
     detection_rate: Any
@@ -111,6 +112,7 @@ class Metrics(NamedTuple):
     time_without_event_s: Any
     delays_s: Any
     event_links: Any = None
+    row_false_episodes: Any = None
 
 
 def stack_gains(gains_list, n: int = 6):
@@ -277,7 +279,7 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                        polish_speed_rms_mm_s=rms, polish_speed_max_mm_s=vmax, reorient_deg_per_s=reo,
                        detections=pooled.detections, n_events=pooled.n_events,
                        false_alarm_time_s=per.false_alarm_time, time_without_event_s=per.time_without_event,
-                       delays_s=per.delays, event_links=per.links)
+                       delays_s=per.delays, event_links=per.links, row_false_episodes=per.false_episodes)
 
     return jax.jit(run)
 

@@ -35,6 +35,10 @@ class RealRows(NamedTuple):
       robot: the model (:class:`urhrc.Robot`) of the entries. rate: [Hz].
       n_pushes: planted pushes. n_events: events (planted or labelled).
       split: what went in (a JSON-able dict: names, planted pushes, seed, the file).
+      events: per group, per row, its events (the dicts :func:`urhrc.sim.recordings.plant_push`
+        returns for planted pushes, with the peak torque ``tau``), in the order of the groups'
+        ``ev_*`` fields.
+      sources: per group, per row, the recording's name (a copy ``"NAME #d"`` has ``NAME``).
     """
 
     groups: list
@@ -44,19 +48,30 @@ class RealRows(NamedTuple):
     n_pushes: int
     n_events: int
     split: dict
+    events: list = None
+    sources: list = None
 
 
 def _at_rest(a) -> bool:
     return float(np.abs(np.asarray(a["qd"])).max()) < 0.005
 
 
-def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int = 0, block: int = 1024) -> RealRows:
+def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int = 0, draws: int = 1,
+              block: int = 1024) -> RealRows:
     """The contact-free entries of ``doc`` with planted pushes (``labelled=False``: the loss's rows) or
     its labelled entries with their events (``labelled=True``: the check's rows).
+
+    ``draws``: each contact-free recording at rest enters the loss that many times, each copy with
+    its own ``pushes`` planted pushes (so the loss holds ``draws x pushes`` per rest recording and
+    its median delay is not the noise of one draw). Draw 1 is drawn from ``seed`` as before (bit
+    for bit); draw ``d`` > 1 from the seed sequence ``(seed, d - 1)``, after every recording's
+    first draw. Copies are named ``"NAME #d"``.
 
     Raises:
       ValueError: no such entry, entries of several models or rates (one line, with the fix).
     """
+    if int(draws) != draws or draws < 1:
+        raise ValueError(f"draws must be a whole number >= 1, got {draws!r}; fix: e.g. --plant-draws 6")
     entries = [e for e in doc["recordings"] if bool(e.get("events")) == labelled]
     kind = "labelled" if labelled else "contact-free"
     if not entries:
@@ -65,7 +80,7 @@ def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int =
         raise ValueError(f"{doc['path']}: the {kind} entries name several models; fix: one robot's recordings")
     robot = resolve_model(entries[0]["robot"])
     rng = np.random.default_rng(seed)
-    items, rate, n_push, n_ev = [], None, 0, 0
+    items, rest, rate, n_push, n_ev = [], [], None, 0, 0
     for e in entries:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -80,25 +95,58 @@ def real_rows(doc: dict, *, labelled: bool = False, pushes: int = 3, seed: int =
         if labelled:
             evs = read_events(e["events"])
         elif pushes and _at_rest(a):
+            rest.append((e["name"], a))
             a, evs = _pushes(a, robot, pushes, rng)
             n_push += len(evs)
         else:
             evs = []
         n_ev += len(evs)
-        items.append((e["name"], a, evs))
+        items.append((e["name"], a, evs, e["name"]))
+    for d in range(1, int(draws)):
+        rng_d = np.random.default_rng([seed, d])
+        for name, a0 in rest:
+            a, evs = _pushes(a0, robot, pushes, rng_d)
+            n_push += len(evs)
+            n_ev += len(evs)
+            items.append((f"{name} #{d + 1}", a, evs, name))
     by_len: dict = {}
-    for name, a, evs in items:
+    for it in items:
         T = block
-        while T < len(a["t"]):
+        while T < len(it[1]["t"]):
             T *= 2
-        by_len.setdefault(T, []).append((name, a, evs))
-    groups, names = [], []
+        by_len.setdefault(T, []).append(it)
+    groups, names, group_events, sources = [], [], [], []
     for T in sorted(by_len):
         g = by_len[T]
         groups.append(rows_from_recordings([x[1] for x in g], [x[2] for x in g]))
         names.append([x[0] for x in g])
+        group_events.append([x[2] for x in g])
+        sources.append([x[3] for x in g])
     split = {"file": doc["path"], "kind": kind, "recordings": [x[0] for x in items],
              "planted_pushes": n_push, "pushes_per_rest_recording": pushes if not labelled else None,
-             "seed": seed if not labelled else None}
+             "seed": seed if not labelled else None, "draws": int(draws) if not labelled else None}
     return RealRows(groups=groups, names=names, robot=robot, rate=float(rate), n_pushes=n_push, n_events=n_ev,
-                    split=split)
+                    split=split, events=group_events, sources=sources)
+
+
+def push_strength(rr: RealRows) -> list:
+    """Per group an (R, E) array: each planted push's peak joint torque over the static friction band
+    ``K S / 2`` of the rows' model, the largest over the joints (``max_j |tau_j| / band_j``); NaN
+    where a slot holds no event or an event without ``tau`` (a labelled one).
+
+    Below 1 the push loads no joint beyond what static friction can hold at rest, so the servo's
+    current need not carry it (the arm does not move and friction takes the load): it may be
+    invisible to any residual that reads the current. ``plant_push`` plants the whole torque into
+    the current, so such a push is easier to see in the loss than on the robot.
+    """
+    K = np.asarray(rr.robot.drive_gain, float)
+    band = 0.5 * K * np.abs(np.asarray(rr.robot.friction.S, float))
+    out = []
+    for g, evs in zip(rr.groups, rr.events):
+        s = np.full(np.shape(g.ev_valid), np.nan)
+        for r, ev in enumerate(evs):
+            for k, e in enumerate(ev):
+                if e.get("tau") is not None:
+                    s[r, k] = float(np.max(np.abs(np.asarray(e["tau"], float)) / np.maximum(band, 1e-9)))
+        out.append(s)
+    return out

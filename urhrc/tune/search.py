@@ -144,6 +144,10 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     """The scalar to minimise per candidate (module docstring); ``m``: ``misses``, ``delay_median``
     [s] (NaN: nothing detected), ``false_alarm_time`` (the largest per-recording fraction), each (P,).
 
+    Where ``m`` has ``miss_cost`` and ``delay_strong`` (:func:`urhrc.tune.workflow.pooled_scores`
+    with push strengths: misses weighted by strength, the median delay of the pushes static
+    friction cannot hold), they stand in for ``misses`` and ``delay_median``.
+
     ``limits`` adds constraints of the same form (10 per relative excess), each taken only where
     its metric is in ``m``:
 
@@ -153,8 +157,8 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
       ``10 relu(1 - isolation / min_isolation)``;
     * ``max_polish``: ``m["polish"]`` <= this: ``10 relu(polish / max_polish - 1)``.
     """
-    misses = np.asarray(m["misses"], float)
-    d = np.asarray(m["delay_median"], float)
+    misses = np.asarray(m["miss_cost"] if "miss_cost" in m else m["misses"], float)
+    d = np.asarray(m["delay_strong"] if "delay_strong" in m else m["delay_median"], float)
     d = np.where(np.isfinite(d), d, 1.0)
     fa = np.asarray(m["false_alarm_time"], float)
     f = misses + d + 10.0 * np.maximum(fa / max_false - 1.0, 0.0)

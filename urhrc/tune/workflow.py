@@ -34,7 +34,7 @@ from ..detect import core
 from ..hrc.gains import DETECTION_GAINS, step_params, validate
 from . import search as S
 from .evaluate import evaluate as exact
-from .rows import real_rows
+from .rows import push_strength, real_rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +50,13 @@ class TuneOptions:
         more than the start gains have there), a number (per contact-free minute), or None (not
         constrained). isolation: ``"paper"``: isolation accuracy on the loss's
         planted pushes >= the paper gains' on the same rows (None: not constrained).
+      draws: copies of each rest recording in the loss, each with its own planted pushes
+        (:func:`urhrc.tune.rows.real_rows`); the copies of a recording count as one recording
+        for the false-alarm time and the false episodes (:func:`pooled_scores`).
+      miss_weight: ``"count"``: every missed push costs 1 and the delay is the median over every
+        detected push; ``"band"``: a miss costs ``min(1, strength)`` and the delay is the median
+        over the pushes of strength >= 1 (:func:`urhrc.tune.rows.push_strength`: a push within the
+        static friction band may be held by friction, invisible in the current).
     """
 
     max_false: float | None = 0.01
@@ -63,6 +70,8 @@ class TuneOptions:
     plant_seed: int = 0
     max_episodes: Any = "base"
     isolation: str | None = "paper"
+    draws: int = 1
+    miss_weight: str = "count"
 
     def bar(self) -> float:
         if self.sensitivity is not None:
@@ -92,10 +101,25 @@ class TuneResult(NamedTuple):
     split: dict
 
 
-def pooled_scores(parts: list) -> dict:
+def pooled_scores(parts: list, sources: list | None = None, strength: list | None = None) -> dict:
     """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
     several row groups (same candidates): misses, median / p95 delay [s] over every event,
-    ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes."""
+    ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes.
+
+    ``sources``: per part, per row, the recording it was made from. The copies of one recording
+    (the same recording with other planted pushes, :func:`urhrc.tune.rows.real_rows`'s ``draws``)
+    count as one recording: its false-alarm time is their flagged time over their contact-free
+    time, its false episodes their mean; the worst recording and the sum of episodes are taken over
+    recordings. None: every row is its own recording (the same as one copy each).
+
+    ``strength``: per part an (R, E) array of each event's strength
+    (:func:`urhrc.tune.rows.push_strength`; NaN: no event). With it, two more scores:
+    ``miss_cost``, the missed events weighted by ``min(1, strength)`` (a push static friction could
+    hold costs in proportion to how far it reaches out of the band), and ``delay_strong``, the
+    median delay [s] over the detected events of strength >= 1 (NaN: none), with
+    ``strong_events``, their count. :func:`urhrc.tune.search.objective` uses them in place of
+    ``misses`` and ``delay_median``.
+    """
     P = np.asarray(parts[0].detections).shape[0]
     delays = np.concatenate([np.asarray(m.delays_s).reshape(P, -1) for m in parts], -1)
     fa = np.concatenate([np.asarray(m.false_alarm_time_s) for m in parts], -1)
@@ -110,11 +134,36 @@ def pooled_scores(parts: list) -> dict:
         warnings.simplefilter("ignore")
         med = np.nanmedian(delays, -1) if delays.shape[-1] else np.full(P, np.nan)
         p95 = np.nanpercentile(delays, 95, axis=-1) if delays.shape[-1] else np.full(P, np.nan)
-    return {"misses": n_ev - det, "delay_median": med, "delay_p95": p95,
-            "false_alarm_time": np.max(fa / np.maximum(free, 1e-12), -1),
-            "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
-            "false_episodes": sum(np.asarray(m.false_episodes) for m in parts), "isolation_accuracy": iso,
-            "free_s": free.sum(-1)}
+    episodes = sum(np.asarray(m.false_episodes) for m in parts)
+    worst = np.max(fa / np.maximum(free, 1e-12), -1)
+    if sources is not None:
+        src = [x for grp in sources for x in grp]
+        if len(src) != fa.shape[-1]:
+            raise ValueError(f"sources: {len(src)} names for {fa.shape[-1]} rows; fix: one name per row of every part")
+        if any(getattr(m, "row_false_episodes", None) is None for m in parts):
+            raise ValueError("sources: the parts carry no per-row false episodes; fix: Metrics from urhrc.tune.evaluate")
+        eps = np.concatenate([np.asarray(m.row_false_episodes) for m in parts], -1).astype(float)
+        names = sorted(set(src))
+        idx = np.asarray([names.index(x) for x in src])
+        one = np.eye(len(names))[idx]                                     # (R, S)
+        worst = np.max((fa @ one) / np.maximum(free @ one, 1e-12), -1)
+        episodes = np.sum((eps @ one) / one.sum(0), -1)
+    out = {"misses": n_ev - det, "delay_median": med, "delay_p95": p95, "false_alarm_time": worst,
+           "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
+           "false_episodes": episodes, "isolation_accuracy": iso, "free_s": free.sum(-1)}
+    if strength is not None:
+        st = np.concatenate([np.asarray(x, float).reshape(-1) for x in strength])
+        if st.shape[-1] != delays.shape[-1]:
+            raise ValueError(f"strength: {st.shape[-1]} event slots for {delays.shape[-1]}; fix: one (R, E) array per part")
+        ev = np.isfinite(st)
+        w = np.where(ev, np.minimum(np.nan_to_num(st), 1.0), 0.0)
+        out["miss_cost"] = np.sum(w * ~np.isfinite(delays), -1)
+        strong = np.where(ev & (np.nan_to_num(st) >= 1.0) & np.isfinite(delays), delays, np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["delay_strong"] = np.nanmedian(strong, -1) if strong.shape[-1] else np.full(P, np.nan)
+        out["strong_events"] = np.full(P, int(np.sum(ev & (np.nan_to_num(st) >= 1.0))))
+    return out
 
 
 def paper_scores(robot, p0, scores_of, popsize: int) -> dict:
@@ -146,7 +195,10 @@ def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | No
       progress: ``f(generation, best objective, wall s)``.
     """
     bar = opts.bar()
-    loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed)
+    if opts.miss_weight not in ("count", "band"):
+        raise ValueError(f"miss_weight {opts.miss_weight!r}: expected 'count' or 'band'; fix: --miss-weight band")
+    loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed, draws=opts.draws)
+    strength = push_strength(loss) if opts.miss_weight == "band" else None
     try:
         chk = real_rows(doc, labelled=True)
     except ValueError:
@@ -159,18 +211,19 @@ def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | No
     if not np.any(band > 0):
         raise ValueError("base gains: 'th_move' is 0 on every joint; fix: start from gains with the static friction "
                          "band (e.g. data/gains/ur10e_rest.json)")
-    def scores_of(pb, groups):
-        return pooled_scores([exact(robot, pb, g, rate=loss.rate, base=gs, admittance=False) for g in groups])
+    def scores_of(pb, groups, **kw):
+        return pooled_scores([exact(robot, pb, g, rate=loss.rate, base=gs, admittance=False) for g in groups], **kw)
 
-    def scores(x, groups):
+    def scores(x, groups, **kw):
         G, det = S.decode(jnp.asarray(x, jnp.zeros(()).dtype), det0, band, vel, robot.n)
-        return scores_of(candidates(p0, G, det), groups)
+        return scores_of(candidates(p0, G, det), groups, **kw)
 
-    evaluate = lambda x: scores(x, loss.groups)  # noqa: E731
+    lkw = {"sources": loss.sources, "strength": strength}
+    evaluate = lambda x: scores(x, loss.groups, **lkw)  # noqa: E731
     x0 = S.encode(S.base_values(gs, gs), robot.n)
     limits, paper = {}, None
     if opts.isolation == "paper" or opts.max_episodes is not None:
-        paper = paper_scores(robot, p0, lambda pb: scores_of(pb, loss.groups), opts.popsize)
+        paper = paper_scores(robot, p0, lambda pb: scores_of(pb, loss.groups, **lkw), opts.popsize)
     start = None
     if opts.max_episodes == "base":
         start = {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
@@ -204,7 +257,8 @@ def tune_gains(opts: TuneOptions, doc: dict, base: dict, progress: Callable | No
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
-                                   "isolation": opts.isolation, "limits": limits, "paper_on_loss": paper,
+                                   "isolation": opts.isolation, "draws": opts.draws,
+                                   "miss_weight": opts.miss_weight, "limits": limits, "paper_on_loss": paper,
                                    "start_on_loss": start,
                                    "evaluated": int(len(res.f)), "wall_s": res.wall_s}}
     return TuneResult(gains=gains, search=res, front=rows, check=check, split=split)
