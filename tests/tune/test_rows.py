@@ -94,3 +94,13 @@ def test_pooled_scores_pools_copies_and_weights_misses_by_strength():
     assert f[0] == pytest.approx(0.25 + 0.075)
     with pytest.raises(ValueError, match="sources: 2 names for 3 rows"):
         pooled_scores([a, b], sources=[["x"], ["y"]])
+
+
+def test_search_flags_reject_bad_input(capsys):
+    from urhrc.commands.tune import main_tune
+    for args, word in ((["--plant-draws", "0"], "--plant-draws"), (["--miss-weight", "force"], "--miss-weight")):
+        with pytest.raises(SystemExit) as e:
+            main_tune(["--method", "search"] + args)
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert word in err, err

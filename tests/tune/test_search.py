@@ -183,3 +183,23 @@ def test_shipped_tuned_gains_on_push_pose_1():
     assert m["false_alarm_fraction"] == pytest.approx(stored["false_alarm_time"], abs=1e-9)
     assert m["false_episodes"] == stored["false_episodes"]
     assert 1e3 * float(np.median(m["delays_s"])) == pytest.approx(stored["delay_median_ms"], abs=1e-6)
+
+
+def test_gains_file_runs_the_scored_detector():
+    """The gains file of a candidate (gains_of) gives the step the detector the search scored
+    (decode): thresholds to the 4 digits written, and the base's least-squares isolation scale."""
+    import json
+    from detect_harness import GAINS
+    from urhrc.hrc.gains import step_params, validate
+    g0 = validate(json.loads(GAINS.read_text()), 6)
+    p0 = step_params(g0, 6)
+    band, vel = np.asarray(g0["th_move"], float), np.asarray(g0["th_vel"], float)
+    x = np.random.default_rng(0).uniform(0.0, 1.0, S.dims(6))
+    G, det = S.decode(jnp.asarray(x[None]), p0.detection, band, vel, 6)
+    out = S.gains_of(x, g0, {}, band, vel, 6)
+    p = step_params(validate({k: v for k, v in out.items() if k in g0}, 6), 6).detection
+    np.testing.assert_allclose(np.asarray(p.iso_sigma), np.asarray(det.iso_sigma[0]), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(p.iso_sigma), np.asarray(g0["th_on"]) / 20.0, rtol=1e-12)
+    for f in ("th_on", "th_off", "rest_band", "th_move"):
+        np.testing.assert_allclose(np.asarray(getattr(p, f)), np.asarray(getattr(det, f)[0]), rtol=2e-3, err_msg=f)
+    np.testing.assert_allclose(np.asarray(out["G"]), np.asarray(G[0]), rtol=1e-3)

@@ -131,6 +131,10 @@ def gains_of(x, gains: dict, extra: dict, band, vel, n: int = 6, space=SPACE) ->
     s = lambda a, k=4: float(f"{float(np.ravel(a)[0]):.{k}g}")  # noqa: E731
     out = dict(gains)
     out.update(extra)
+    if out.get("iso_sigma") is None:
+        # the search scores every candidate with the base's least-squares scale (th_on / 20 of the base,
+        # decode keeps det0's): write it, else the file's own th_on / 20 would isolate differently
+        out["iso_sigma"] = r(np.asarray(gains["th_on"], float) / 20.0)
     ratio = s(v["off_ratio"])
     out.update(G=r(v["G"]), th_on=r(v["th_on"]), th_off=r(ratio * np.asarray(r(v["th_on"]))), norm_on=s(v["norm_on"]),
                norm_off=s(ratio * s(v["norm_on"])), min_on=s(v["min_on"]), min_off=s(v["min_off"]),
