@@ -28,7 +28,7 @@ def test_pooled_scores_hold_real_rows_each_and_simulated_rows_pooled():
     real = _metrics([1.0, 0.0], [10.0, 10.0], [[0.1], [NAN]], iso=1.0, det=1, pol=NAN, episodes=1)
     # simulated group: 3 rows, one flagged 1.5 s of 10 (15 % alone, 5 % pooled); 3 events, all found
     simr = _metrics([1.5, 0.0, 0.0], [10.0, 10.0, 10.0], [[0.2], [0.3], [0.4]], iso=0.5, det=3, pol=0.07, episodes=2)
-    s = pooled_scores([real, simr], [False, True])
+    s = pooled_scores([real, simr], pooled=[False, True])
     np.testing.assert_allclose(s["false_alarm_time"], [0.10])            # max(10 %, 0 %, pooled 5 %)
     np.testing.assert_allclose(s["pooled_false_alarm_time"], [2.5 / 50.0])
     np.testing.assert_allclose(s["misses"], [1])

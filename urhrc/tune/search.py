@@ -131,6 +131,10 @@ def gains_of(x, gains: dict, extra: dict, band, vel, n: int = 6, space=SPACE) ->
     s = lambda a, k=4: float(f"{float(np.ravel(a)[0]):.{k}g}")  # noqa: E731
     out = dict(gains)
     out.update(extra)
+    if out.get("iso_sigma") is None:
+        # the search scores every candidate with the base's least-squares scale (th_on / 20 of the base,
+        # decode keeps det0's): write it, else the file's own th_on / 20 would isolate differently
+        out["iso_sigma"] = r(np.asarray(gains["th_on"], float) / 20.0)
     ratio = s(v["off_ratio"])
     out.update(G=r(v["G"]), th_on=r(v["th_on"]), th_off=r(ratio * np.asarray(r(v["th_on"]))), norm_on=s(v["norm_on"]),
                norm_off=s(ratio * s(v["norm_on"])), min_on=s(v["min_on"]), min_off=s(v["min_off"]),
@@ -144,6 +148,10 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     """The scalar to minimise per candidate (module docstring); ``m``: ``misses``, ``delay_median``
     [s] (NaN: nothing detected), ``false_alarm_time`` (the largest per-recording fraction), each (P,).
 
+    Where ``m`` has ``miss_cost`` and ``delay_strong`` (:func:`urhrc.tune.workflow.pooled_scores`
+    with push strengths: misses weighted by strength, the median delay of the pushes static
+    friction cannot hold), they stand in for ``misses`` and ``delay_median``.
+
     ``limits`` adds constraints of the same form (``weight`` per relative excess, ``limits["weight"]``,
     default 10), each taken only where its metric is in ``m``; the weight also multiplies the
     false-alarm term. With many events in the loss (simulated rows) a weight of 10 lets the
@@ -156,8 +164,8 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
       ``10 relu(1 - isolation / min_isolation)``;
     * ``max_polish``: ``m["polish"]`` <= this: ``10 relu(polish / max_polish - 1)``.
     """
-    misses = np.asarray(m["misses"], float)
-    d = np.asarray(m["delay_median"], float)
+    misses = np.asarray(m["miss_cost"] if "miss_cost" in m else m["misses"], float)
+    d = np.asarray(m["delay_strong"] if "delay_strong" in m else m["delay_median"], float)
     d = np.where(np.isfinite(d), d, 1.0)
     fa = np.asarray(m["false_alarm_time"], float)
     lim = limits or {}

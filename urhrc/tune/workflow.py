@@ -54,7 +54,7 @@ from . import search as S
 from .evaluate import evaluate as exact
 from .gains import robot_id
 from .metrics import from_traces
-from .rows import real_rows, sim_rows
+from .rows import push_strength, real_rows, sim_rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +70,13 @@ class TuneOptions:
         more than the start gains have there), a number (per contact-free minute), or None (not
         constrained). isolation: ``"paper"``: isolation accuracy on the loss's
         planted pushes >= the paper gains' on the same rows (None: not constrained).
+      draws: copies of each rest recording in the loss, each with its own planted pushes
+        (:func:`urhrc.tune.rows.real_rows`); the copies of a recording count as one recording
+        for the false-alarm time and the false episodes (:func:`pooled_scores`).
+      miss_weight: ``"count"``: every missed push costs 1 and the delay is the median over every
+        detected push; ``"band"``: a miss costs ``min(1, strength)`` and the delay is the median
+        over the pushes of strength >= 1 (:func:`urhrc.tune.rows.push_strength`: a push within the
+        static friction band may be held by friction, invisible in the current).
       resync: with simulated scenarios, generations between closed-loop rollouts of the CMA-ES mean.
       polish: with simulated scenarios, the polishing figure allowed, as a multiple of the paper
         gains' (None: not constrained). kr_scales: factors on the start gains' K_r tried closed loop
@@ -88,6 +95,8 @@ class TuneOptions:
     plant_seed: int = 0
     max_episodes: Any = "base"
     isolation: str | None = "paper"
+    draws: int = 1
+    miss_weight: str = "count"
     resync: int = 5
     polish: float | None = 1.2
     kr_scales: tuple = (0.5, 1.0, 2.0)
@@ -138,23 +147,38 @@ class TuneResult(NamedTuple):
     closed_loop: Any = None
 
 
-def pooled_scores(parts: list, pooled: list | None = None) -> dict:
+def pooled_scores(parts: list, sources: list | None = None, strength: list | None = None,
+                  pooled: list | None = None) -> dict:
     """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
     several row groups (same candidates): misses, median / p95 delay [s] over every event,
-    ``false_alarm_time`` the worst recording's fraction (a group marked in ``pooled`` counts as
-    one recording: its rows' flagged time over their time without an event), ``pooled_false_alarm_time``,
-    false episodes, isolation, and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the
-    groups; NaN where none has polishing ticks)."""
+    ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes,
+    isolation, and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the groups; NaN
+    where none has polishing ticks).
+
+    ``pooled``: per part, True where its rows count as one recording for the false-alarm time
+    (simulated rows: their flagged time over their time without an event); its false episodes are
+    summed. The other parts' rows are recordings, grouped by ``sources``.
+
+    ``sources``: per part, per row, the recording it was made from (None for a pooled part). The
+    copies of one recording (the same recording with other planted pushes,
+    :func:`urhrc.tune.rows.real_rows`'s ``draws``) count as one recording: its false-alarm time is
+    their flagged time over their contact-free time, its false episodes their mean; the worst
+    recording and the sum of episodes are taken over recordings. None: every row is its own
+    recording (the same as one copy each).
+
+    ``strength``: per part an (R, E) array of each event's strength
+    (:func:`urhrc.tune.rows.push_strength`; NaN: no event). With it, two more scores:
+    ``miss_cost``, the missed events weighted by ``min(1, strength)`` (a push static friction could
+    hold costs in proportion to how far it reaches out of the band), and ``delay_strong``, the
+    median delay [s] over the detected events of strength >= 1 (NaN: none), with
+    ``strong_events``, their count. :func:`urhrc.tune.search.objective` uses them in place of
+    ``misses`` and ``delay_median``.
+    """
     pooled = [False] * len(parts) if pooled is None else list(pooled)
     P = np.asarray(parts[0].detections).shape[0]
     delays = np.concatenate([np.asarray(m.delays_s).reshape(P, -1) for m in parts], -1)
     fa = np.concatenate([np.asarray(m.false_alarm_time_s) for m in parts], -1)
     free = np.concatenate([np.asarray(m.time_without_event_s) for m in parts], -1)
-    worst = []
-    for m, pl in zip(parts, pooled):
-        a, b = np.asarray(m.false_alarm_time_s, float), np.asarray(m.time_without_event_s, float)
-        worst.append(a.sum(-1, keepdims=True) / np.maximum(b.sum(-1, keepdims=True), 1e-12) if pl
-                     else a / np.maximum(b, 1e-12))
     n_ev = sum(int(np.asarray(m.n_events).reshape(-1)[0]) for m in parts)
     det = np.sum(np.isfinite(delays), -1)
     # isolation: each group's accuracy weighted by its detections (groups without a labelled link: NaN, left out)
@@ -167,11 +191,48 @@ def pooled_scores(parts: list, pooled: list | None = None) -> dict:
         med = np.nanmedian(delays, -1) if delays.shape[-1] else np.full(P, np.nan)
         p95 = np.nanpercentile(delays, 95, axis=-1) if delays.shape[-1] else np.full(P, np.nan)
         pol = np.nanmax(pol, -1)
-    return {"misses": n_ev - det, "delay_median": med, "delay_p95": p95,
-            "false_alarm_time": np.max(np.concatenate(worst, -1), -1),
-            "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
-            "false_episodes": sum(np.asarray(m.false_episodes) for m in parts), "isolation_accuracy": iso,
-            "polish": pol, "free_s": free.sum(-1)}
+    rec = [k for k, pl in enumerate(pooled) if not pl]           # parts whose rows are recordings
+    worst_parts = [np.zeros((P, 1))]
+    episodes = sum(np.asarray(parts[k].false_episodes) for k, pl in enumerate(pooled) if pl) + 0.0
+    if rec:
+        fa_r = np.concatenate([np.asarray(parts[k].false_alarm_time_s) for k in rec], -1)
+        free_r = np.concatenate([np.asarray(parts[k].time_without_event_s) for k in rec], -1)
+        worst_parts.append(fa_r / np.maximum(free_r, 1e-12))
+        ep_r = sum(np.asarray(parts[k].false_episodes) for k in rec)
+        if sources is not None:
+            src = [x for k in rec for x in sources[k]]
+            if len(src) != fa_r.shape[-1]:
+                raise ValueError(f"sources: {len(src)} names for {fa_r.shape[-1]} rows; fix: one name per row of every part")
+            if any(getattr(parts[k], "row_false_episodes", None) is None for k in rec):
+                raise ValueError("sources: the parts carry no per-row false episodes; fix: Metrics from urhrc.tune.evaluate")
+            eps = np.concatenate([np.asarray(parts[k].row_false_episodes) for k in rec], -1).astype(float)
+            names = sorted(set(src))
+            idx = np.asarray([names.index(x) for x in src])
+            one = np.eye(len(names))[idx]                                     # (R, S)
+            worst_parts[-1] = (fa_r @ one) / np.maximum(free_r @ one, 1e-12)
+            ep_r = np.sum((eps @ one) / one.sum(0), -1)
+        episodes = episodes + ep_r
+    for k, pl in enumerate(pooled):
+        if pl:
+            a, b = np.asarray(parts[k].false_alarm_time_s, float), np.asarray(parts[k].time_without_event_s, float)
+            worst_parts.append(a.sum(-1, keepdims=True) / np.maximum(b.sum(-1, keepdims=True), 1e-12))
+    worst = np.max(np.concatenate(worst_parts, -1), -1)
+    out = {"misses": n_ev - det, "delay_median": med, "delay_p95": p95, "false_alarm_time": worst,
+           "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
+           "false_episodes": episodes, "isolation_accuracy": iso, "polish": pol, "free_s": free.sum(-1)}
+    if strength is not None:
+        st = np.concatenate([np.asarray(x, float).reshape(-1) for x in strength])
+        if st.shape[-1] != delays.shape[-1]:
+            raise ValueError(f"strength: {st.shape[-1]} event slots for {delays.shape[-1]}; fix: one (R, E) array per part")
+        ev = np.isfinite(st)
+        w = np.where(ev, np.minimum(np.nan_to_num(st), 1.0), 0.0)
+        out["miss_cost"] = np.sum(w * ~np.isfinite(delays), -1)
+        strong = np.where(ev & (np.nan_to_num(st) >= 1.0) & np.isfinite(delays), delays, np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["delay_strong"] = np.nanmedian(strong, -1) if strong.shape[-1] else np.full(P, np.nan)
+        out["strong_events"] = np.full(P, int(np.sum(ev & (np.nan_to_num(st) >= 1.0))))
+    return out
 
 
 def paper_scores(robot, p0, scores_of, popsize: int) -> dict:
@@ -268,11 +329,13 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
     bar = opts.bar()
     if doc is None and sim is None:
         raise ValueError("nothing to search on: give the robot's recordings (--real) or simulated scenarios")
+    if opts.miss_weight not in ("count", "band"):
+        raise ValueError(f"miss_weight {opts.miss_weight!r}: expected 'count' or 'band'; fix: --miss-weight band")
     say = say or (lambda m: None)
-    groups = []      # (rows, robot, rate, base gains, admittance, pooled)
+    groups = []      # (rows, robot, rate, base gains, admittance, pooled, sources, strength)
     loss = chk = None
     if doc is not None:
-        loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed)
+        loss = real_rows(doc, pushes=opts.pushes, seed=opts.plant_seed, draws=opts.draws)
         try:
             chk = real_rows(doc, labelled=True)
         except ValueError:
@@ -291,24 +354,30 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         raise ValueError("base gains: 'th_move' is 0 on every joint; fix: start from gains with the static friction "
                          "band (e.g. data/gains/ur10e_rest.json)")
     if loss is not None:
-        for g in loss.groups:
-            groups.append([g, robot, loss.rate, gs, False, False])
+        strength = push_strength(loss) if opts.miss_weight == "band" else [None] * len(loss.groups)
+        for g, src, st in zip(loss.groups, loss.sources, strength):
+            groups.append([g, robot, loss.rate, gs, False, False, src, st])
     n_real = len(groups)
     sim_state = {}
     if sim is not None:
         prob = sim.prob
         gsim = validate({**{k: v for k, v in gs.items() if k not in ("metrics", "robot")}, **plant_ft(prob)}, robot.n)
         p0s = step_params(gsim, prob.model.n)._replace(ft=prob.step.params.ft)
-        groups.append([None, prob.model, prob.rate, gsim, opts.polish is not None, True])
+        groups.append([None, prob.model, prob.rate, gsim, opts.polish is not None, True, None, None])
         sim_state.update(prob=prob, gsim=gsim, p0s=p0s, rollouts=0, rollout_s=0.0)
 
     def score_group(g, pb):
-        rows, rob, rate, b, adm, _ = g
+        rows, rob, rate, b, adm = g[:5]
         return exact(rob, pb, rows, rate=rate, base=b, admittance=adm)
 
     def scores_of(pb_real, pb_sim):
         parts = [score_group(g, pb_real if k < n_real else pb_sim) for k, g in enumerate(groups)]
-        return pooled_scores(parts, [g[5] for g in groups])
+        strength = None
+        if opts.miss_weight == "band":          # a simulated contact counts in full (strength 1)
+            strength = [g[7] if k < n_real else np.where(np.asarray(g[0].ev_valid), 1.0, np.nan)
+                        for k, g in enumerate(groups)]
+        return pooled_scores(parts, sources=[g[6] for g in groups] if n_real else None, strength=strength,
+                             pooled=[g[5] for g in groups])
 
     def batches(x):
         G, det = S.decode(jnp.asarray(x, jnp.zeros(()).dtype), det0, band, vel, robot.n)
@@ -427,7 +496,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
             groups[-1][0] = rows_
             pb = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (opts.popsize,) + jnp.shape(a)), p)
             parts = [score_group(groups[-1], pb)]
-            return {k: float(np.asarray(v)[0]) for k, v in pooled_scores(parts, [True]).items()}
+            return {k: float(np.asarray(v)[0]) for k, v in pooled_scores(parts, pooled=[True]).items()}
         pp = _unbatch(paper_batch(True, 1))
         closed = choose_kr(sim.prob, sim.scen, closed_params(pick_from.x[b]), pp, opts.kr_scales, opts.polish, score,
                            sim.backend)
@@ -457,7 +526,8 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
-                                   "isolation": opts.isolation, "polish": opts.polish if sim is not None else None,
+                                   "isolation": opts.isolation, "draws": opts.draws, "miss_weight": opts.miss_weight,
+                                   "polish": opts.polish if sim is not None else None,
                                    "limits": dict(limits), "paper_on_loss": paper,
                                    "start_on_loss": start, "rollout_s": sim_state.get("rollout_s"),
                                    "evaluated": int(len(res.f)), "wall_s": res.wall_s}}
