@@ -216,11 +216,12 @@ def dataset_arrays(ds, dtype=np.float64) -> dict:
                 wrench=np.asarray(w, dtype), t=np.asarray(ds.t, dtype))
 
 
-def padded(arrays: dict, block: int = 1024) -> tuple[dict, int]:
+def padded(arrays: dict, block: int = 8192) -> tuple[dict, int]:
     """``arrays`` padded to ``block`` x a power of two rows (the last row repeated, time going on at
     the median step), so that recordings of similar length share one compiled scan (a compilation
-    takes 10-20 s on 2 cores, a scan of 8192 rows ~0.04 s); returns the padded arrays and the true
-    row count. The scan is causal: padding changes no real row."""
+    takes 10-20 s on 2 cores, a scan of 8192 rows ~0.04 s: every recording up to 8192 rows, 16 s at
+    500 Hz, shares one); returns the padded arrays and the true row count. The scan is causal:
+    padding changes no real row."""
     N = arrays["t"].shape[0]
     M = block
     while M < N:
