@@ -140,11 +140,11 @@ def test_replay_of_a_cut_recording_says_the_dropped_row(chain, tmp_path, capsys)
 # ratios +-5 %, percentages +-3 points, fh +-0.02 A, delta +-0.2 mrad, residuals +-5 %.
 # Figures that depend on the diagnosis rule (urhrc/diagnose): the two held-out percentages, the
 # first finding, the number rejected, fh and delta (fitted by diagnose --add) and the m2 residual.
-# About 15-20 min on 2 cores (tune is most of it): longer than the whole suite's budget, so these two
+# About 6 min on 2 cores (5:40 on 2026-12-22; tune is most of it): half the whole suite's budget, so these two
 # tests run only when asked: `URHRC_README_CHAIN=1 python -m pytest -q -n 0 tests/e2e/test_chain.py -k readme`
 # (skipped with that line otherwise); run it whenever the README's chain paragraph or the diagnosis rule changes.
 README_CHAIN = os.environ.get("URHRC_README_CHAIN", "0") not in ("", "0")
-readme_chain = pytest.mark.skipif(not README_CHAIN, reason="the README chain as written takes 15-20 min on 2 cores; "
+readme_chain = pytest.mark.skipif(not README_CHAIN, reason="the README chain as written takes about 6 min on 2 cores; "
                                   "run it with URHRC_README_CHAIN=1 (tests/e2e/test_chain.py)")
 
 REPO = next(p for p in Path(__file__).resolve().parents if (p / "README.md").is_file())    # tests/ or tests/e2e/

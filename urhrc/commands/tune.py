@@ -5,6 +5,7 @@ Each ``main_*(argv)`` returns the process exit code (``regress``: 1 on a regress
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -304,9 +305,9 @@ def _tune_search(a, rep) -> int:
         f"{a.scenarios} simulated scenarios x {a.duration:g} s at {a.rate:g} Hz (pooled, a rollout every "
         f"{opts.resync} generations)" if use_sim else "", f"each contact-free recording of {a.real}" if a.real else "") if x)
     rep.say(f"search: {a.generations} generations x {a.popsize} candidates, false-alarm time <= {100 * bar:g} % on "
-            f"{where}")
+            f"{where} (the first generation compiles the replay)")
     t0 = time.perf_counter()
-    with rep.stage("searching (the first generation compiles the replay)", done=False):
+    with rep.stage("searching", done=False):
         res = tune_gains(opts, a.real_doc if a.real else None, base, progress=lambda g, f, w: rep.say(
             f"generation {g + 1}/{a.generations}: best objective {f:.4g}, {w:.0f} s"), sim=sim_loss, say=rep.say)
     g = res.gains
@@ -363,11 +364,13 @@ def _tune_search(a, rep) -> int:
               f"{pp['false_episodes']:.0f} false episode(s); limits {S_['limits']}")
     if res.closed_loop is not None:
         c = res.closed_loop
-        bar_s = "none" if c["bar_mm"] is None else f"{c['bar_mm']:.4f} mm"
-        print(f"\nK_r closed loop on the pick (training scenarios; polishing bar {bar_s} = "
-              f"{a.polish} x the paper gains' {c['paper']['polish_rms_mm']:.4f} mm):")
+        mm = lambda v, f=".4f": ("n/a (no contact-free polishing)" if v is None or not math.isfinite(float(v))  # noqa: E731
+                                 else f"{float(v):{f}} mm")
+        bar_s = ("none: the paper gains' polishing is " + mm(c["paper"]["polish_rms_mm"]) if c["bar_mm"] is None
+                 else f"{c['bar_mm']:.4f} mm = {a.polish} x the paper gains' {mm(c['paper']['polish_rms_mm'])}")
+        print(f"\nK_r closed loop on the pick (training scenarios; polishing bar {bar_s}):")
         for r in c["rows"]:
-            print(f"  K_r x {r['scale']:g}: polishing RMS {r['polish_rms_mm']:.4f} mm (max {r['polish_max_mm']:.3f}), "
+            print(f"  K_r x {r['scale']:g}: polishing RMS {mm(r['polish_rms_mm'])} (max {mm(r['polish_max_mm'], '.3f')}), "
                   f"reorientation {r['reorient_deg_per_s']:.1f} deg/s, {r['misses']:.0f} missed"
                   f"{'  <- chosen' if r['scale'] == c['scale'] else ''}")
         if not c["met"] and c["bar_mm"] is None:
