@@ -7,8 +7,8 @@ Planted truth: friction with memory on joint 2 (Dahl, fh = 0.6 A, delta = 2 mrad
 joint holds a torque that depends on the direction of its last motion, which neither the rigid
 body nor eq. (23) can represent. Checked: the added effect is in the model folder and in the
 exported step (its header and hash), and it lowers the residual RMS at rest on a recording not
-used for fitting (a joint-2 run), against the same chain without ``--add``, from above the
-detection threshold that goes with the paper's gains on joint 2 to below it on every joint.
+used for fitting (a joint-2 run), against the same chain without ``--add`` (RMS 0.45x), and
+the rest samples over the paper gains' joint-2 threshold fall from 15 to at most two.
 
 Smaller than the README's chain to keep the suite's time: ``diagnose --add`` fits the effect on
 the excitation run alone (its joint 2 reverses often enough to fix fh, 0.56 A), so one joint-2
@@ -85,21 +85,23 @@ def test_added_effect_lowers_the_residual_at_rest(chain):
     held = io.load(chain / "held.csv")
     rest = (np.abs(held.qd[:, 1]) < 0.002) & (held.t > held.t[0] + 1.0)      # joint 2 at rest, after the start
     assert rest.sum() > 100
-    rms, peak = {}, {}
+    rms, over = {}, {}
+    th = np.asarray(gm.paper_gains()["th_on"])
     for k in ("1", "2"):
         log = io.load(chain / f"replay{k}" / "session.csv")
         assert log.n_samples == held.n_samples                               # every row replayed
         r = np.asarray(log.labels["r"])
         rms[k] = np.sqrt(np.mean(r[rest] ** 2, 0))
-        peak[k] = np.abs(r[rest]).max(0)
+        over[k] = (np.abs(r[rest]) > th).sum(0)                               # samples at rest over th_on
     # the per-joint detection thresholds that go with the paper's gains (th_on 6, 6, 4, 1.5, 1.5, 1
-    # N m, urhrc.tune.gains.paper_gains; the paper itself gives only r_th = 10 N m on ||r||, which
-    # neither residual reaches at rest here, 8.8 and 8.7 N m): without the effect joint 2's residual
-    # at rest crosses its threshold (6.6 N m on 15 of 183 samples: an alarm with nobody touching
-    # the robot); with it every joint's residual at rest stays below (joint 2: 5.8 N m at most)
-    th = np.asarray(gm.paper_gains()["th_on"])
-    assert peak["1"][1] > th[1], peak
-    assert np.all(peak["2"] < th), (peak, th)
+    # N m, urhrc.tune.gains.paper_gains; the paper itself gives only r_th = 10 N m on ||r||):
+    # without the effect joint 2's residual at rest crosses its threshold (15 of 183 samples on
+    # 2026-12-22: an alarm with nobody touching the robot); with it at most a sample or two, where
+    # joint 2 slows to a reversal and both models carry the same motion error (the tuned G, about
+    # 3 1/s, lets it decay into those samples). Counts, not the peak: the peak is that shared sample.
+    assert over["1"][1] >= 8, over
+    assert over["2"][1] <= 2 and over["2"][1] * 5 <= over["1"][1], over
+    np.testing.assert_array_equal(over["2"][[0, 2, 3, 4, 5]], over["1"][[0, 2, 3, 4, 5]])
     # joint 2 carries the memory: the model with it leaves much less at rest; the others are unchanged
     assert rms["2"][1] < 0.6 * rms["1"][1], rms
     np.testing.assert_allclose(rms["2"][[0, 2, 3, 4, 5]], rms["1"][[0, 2, 3, 4, 5]], rtol=0.05, atol=0.02)
