@@ -9,7 +9,8 @@ from urhrc.sim.recordings import plant_push
 from urhrc.hrc import scoring as score
 from urhrc.tune.regress import scale_thresholds
 
-pytestmark = [pytest.mark.usefixtures("x64"), pytest.mark.slow]   # two compiled programs, ~60 s CPU
+pytestmark = [pytest.mark.usefixtures("x64")]
+slow = pytest.mark.slow   # the case: two compiled programs, ~60 s CPU
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +36,7 @@ def case():
     return robot, recs, evs, cands, m
 
 
+@slow
 def test_evaluate_equals_urhrc_detect(case):
     robot, recs, evs, cands, m = case
     for p, g in enumerate(cands):
@@ -66,6 +68,7 @@ def test_evaluate_equals_urhrc_detect(case):
     assert int(m.detections[2]) <= int(m.detections[0])
 
 
+@slow
 def test_admittance_figures_equal_the_step(case):
     """The commanded polishing speed and reorientation rate equal those of ``HRCStep.update`` (the
     whole step, eq. (5) with its limits) scanned over row 0 for the last candidate."""
@@ -105,6 +108,7 @@ def test_admittance_figures_equal_the_step(case):
     assert float(m.polish_speed_rms_mm_s[-1]) == pytest.approx(float(r1.polish_speed_rms_mm_s[0]), rel=1e-9)
 
 
+@slow
 def test_kr_does_not_enter_the_replayed_residual(case):
     """A replay feeds the step the recorded q, qd: K_r moves only the command (eq. (5)), never the
     residual or the flag. Every detection figure is identical under K_r x 4; the commanded polishing
@@ -118,3 +122,26 @@ def test_kr_does_not_enter_the_replayed_residual(case):
     for f in ("false_alarm_time_s", "delays_s", "false_episodes", "detections", "isolation_accuracy"):
         np.testing.assert_array_equal(np.asarray(getattr(m1, f)), np.asarray(getattr(m4, f)))
     assert np.all(np.asarray(m4.polish_speed_rms_mm_s) > 1.5 * np.asarray(m1.polish_speed_rms_mm_s))
+
+
+def test_candidates_in_chunks_equal_one_call():
+    """Above the per-call budget the candidates run in equal chunks (the last padded): every field
+    equals one call's, in order, for P not a multiple of the chunk."""
+    import jax.numpy as jnp
+
+    class R:                                   # R = 3 rows of T = 5 ticks
+        q = np.zeros((3, 5, 6))
+    calls = []
+
+    def f(g, rows):                            # per candidate: a (P,) and a (P, R) field
+        calls.append(int(g["G"].shape[0]))
+        return ev.Metrics(*([g["G"].sum(-1)] * 11), g["G"][:, :3] * 2.0, g["G"][:, 3:], None)
+    g = {"G": jnp.arange(7 * 6, dtype=float).reshape(7, 6)}
+    whole = ev.in_chunks(f, g, R, 10 ** 9)
+    parts = ev.in_chunks(f, g, R, 2 * 15 + 7)          # 2 candidates per call: 4 calls, 1 padded
+    assert calls == [7, 2, 2, 2, 2]
+    for a, b in zip(whole, parts):
+        assert (a is None and b is None) or np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(parts.false_alarm_time_s).shape == (7, 3)
+    with pytest.raises(ValueError, match="max_candidate_row_ticks"):
+        ev.in_chunks(f, g, R, 0)

@@ -286,9 +286,14 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
 
 _EVALUATORS: dict = {}
 
+#: candidate x row x tick products per call of the compiled program (about 86 bytes each on the
+#: device at the peak: 1.5e8 is ~13 GB). A larger batch runs in chunks of candidates, each the same
+#: program (the last chunk padded with copies of its last candidate), so the figures do not change.
+MAX_CANDIDATE_ROW_TICKS = 150_000_000
+
 
 def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None = None, pre: float = PRE,
-             admittance: bool = True) -> Metrics:
+             admittance: bool = True, max_candidate_row_ticks: int | None = None) -> Metrics:
     """Score P candidate gain sets over R rows with the hard step (see the module docstring).
 
     Args:
@@ -303,6 +308,10 @@ def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None =
         ``ft_bias``: null tares on each row's first tick); default the paper's.
       pre: [s] how early an episode may begin and still detect an event.
       admittance: also run eq. (5) for the polishing and reorientation figures (else NaN; faster).
+      max_candidate_row_ticks: the most P x R x T one call may hold (default
+        :data:`MAX_CANDIDATE_ROW_TICKS`): above it the candidates run in equal chunks (the per-tick
+        flags of every candidate x row stay on the device until they are scored: 4096 rows x 10 s
+        x 500 Hz x 24 candidates in one call needs ~42 GB).
 
     Returns:
       :class:`Metrics`, arrays with the leading axis P.
@@ -318,4 +327,21 @@ def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None =
     gains_batch = jax.tree_util.tree_map(
         lambda x: jnp.asarray(x, dt_) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else jnp.asarray(x),
         gains_batch)
-    return f(gains_batch, rows)
+    return in_chunks(f, gains_batch, rows, max_candidate_row_ticks or MAX_CANDIDATE_ROW_TICKS)
+
+
+def in_chunks(f, gains_batch, rows: Rows, budget: int):
+    """``f(gains_batch, rows)`` (a program over P candidates with a leading axis P in and out), in
+    equal chunks of at most ``budget // (R T)`` candidates, the last padded with copies of its last
+    candidate (one compiled shape); the outputs concatenated along P."""
+    P = int(jax.tree_util.tree_leaves(gains_batch)[0].shape[0])
+    if int(budget) < 1:
+        raise ValueError(f"max_candidate_row_ticks: {budget}; fix: a positive count")
+    pc = max(1, int(budget) // max(1, int(rows.q.shape[0]) * int(rows.q.shape[1])))
+    if pc >= P:
+        return f(gains_batch, rows)
+    n = -(-P // pc)
+    padded = jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n * pc - P, 0)]) if n * pc > P else x, gains_batch)
+    parts = [f(jax.tree_util.tree_map(lambda x, k=k: x[k * pc:(k + 1) * pc], padded), rows) for k in range(n)]
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:P], *parts)
