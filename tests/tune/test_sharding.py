@@ -33,7 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 CHILD = textwrap.dedent("""
     import os, sys, pickle
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4 " + sys.argv[3]
     import jax
     jax.config.update("jax_enable_x64", True)
     import numpy as np
@@ -64,9 +64,10 @@ def test_sharded_equals_single_device(tmp_path):
     with open(dpath, "wb") as f:
         pickle.dump(data, f)
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env.pop("XLA_FLAGS", None)
+    flags = env.pop("XLA_FLAGS", "")          # the session's compile flags (tests/conftest.py) pass on
+    flags = " ".join(f for f in flags.split() if not f.startswith("--xla_force_host_platform_device_count"))
     log = open(tmp_path / "child.log", "w+")        # a file, not a pipe: nothing blocks the child
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(dpath), str(opath)], env=env,
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(dpath), str(opath), flags], env=env,
                              stdout=log, stderr=subprocess.STDOUT, text=True)
     try:
         # the single-device reference, in this process (one device), while the child runs
