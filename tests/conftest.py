@@ -8,13 +8,16 @@ not compiled again in another process. It is removed at the end of the session; 
 given in ``JAX_COMPILATION_CACHE_DIR`` is used as is. Tests that time compilation run their
 subprocesses without it (``NO_CACHE_ENV``).
 
-XLA:CPU compiles the suite's programs with its legacy elemental emitters and LLVM at -O0
-(``TEST_XLA_FLAGS``, appended to ``XLA_FLAGS`` before JAX is imported, inherited by the
-subprocesses): most of the suite's time is compiling once-run programs, and these flags halve it
-(the gradient of test_step's 150-step closed loop: 15.6 -> 6.5 s to compile; the fast tier
-2:24 -> 1:37 on 2 cores, 2026-12-22). The numbers the tests check are the same program's to
-rounding (the same HLO after the same fusion passes, emitted by another code generator); what runs
-slower is the compiled code, which no test times (benchmarks/ do, with JAX's defaults).
+XLA:CPU compiles the suite's programs with its elemental IR emitters instead of the fusion
+emitters (``TEST_XLA_FLAGS``, appended to ``XLA_FLAGS`` before JAX is imported, inherited by the
+subprocesses): most of the suite's time is compiling once-run programs, and this flag cuts it by
+about a third (the gradient of test_step's 150-step closed loop: 15.6 -> 9.4 s to compile,
+2026-12-22). The numbers the tests check are the same program's to rounding (the same HLO after
+the same fusion passes, emitted by another code generator: the plant's recordings came out
+identical); no test times the compiled code (benchmarks/ do, with JAX's defaults). LLVM at -O0
+would halve the compile time, but it changes rounding (no FMA contraction) enough for a simulated
+excitation with stick-slip friction to take another path (its currents' sum moved 2.5 %): not
+used.
 ``URHRC_TEST_XLA_DEFAULTS=1`` runs the suite with XLA's default flags.
 """
 import os
@@ -22,7 +25,7 @@ import shutil
 import tempfile
 
 #: XLA:CPU flags for the test session (see the module docstring)
-TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
+TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 if os.environ.get("URHRC_TEST_XLA_DEFAULTS", "0") in ("", "0") and TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_XLA_FLAGS).strip()
 
