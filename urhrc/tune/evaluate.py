@@ -7,11 +7,11 @@ prints. Each row is a recording (real or simulated): initialised on its first ti
 tick's wrench when ``ft_bias`` is null, like ``urhrc run`` and ``urhrc detect``), updated on the
 others.
 
-The program: the candidate-free terms of every tick (``M qd``, ``beta`` of eq. (3) with the
-model's stateless effects, ``tau_e``, the load ``K i``, and for the admittance figures ``p``,
-``J_p``, its damped pseudoinverse and ``J_w``) once per row (``vmap`` over R and T); then one
-``lax.scan`` over time whose carry holds every candidate x row (``vmap`` over P x R inside the
-scan): the input checks, the residual recursion, stateful effects (friction with memory,
+The program: one ``lax.scan`` over time; at each tick the candidate-free terms of every row
+(``M qd``, ``beta`` of eq. (3) with the model's stateless effects, ``tau_e``, the load ``K i``,
+and for the admittance figures ``p``, ``J_p``, its damped pseudoinverse and ``J_w``; ``vmap``
+over R, once for all candidates), then for every candidate x row (``vmap`` over P x R, the carry
+holds them all): the input checks, the residual recursion, stateful effects (friction with memory,
 backlash), the detector and the admittance law of eq. (5) with its limits; then the scoring.
 
 The admittance figures of a replay are those of the **commanded** motion (the rows are replayed
@@ -201,11 +201,15 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                 x.update(q=qk, pos=Tf[:3, 3], Jp=Jp, Jpinv=Jpinv, Jw=Jf[3:])
             return x
 
-        def row_terms(t, q, qd, i, w, fx0):
-            st = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else w[0][None, :])
-            return jax.vmap(lambda *a: tick(*a, st.ft_bias, fx0))(t[1:], q[1:], qd[1:], i[1:], w[1:])
-
-        terms = jax.vmap(row_terms)(rows.t, rows.q, rows.qd, rows.current, rows.wrench, z_fx)   # (R, T-1, ...)
+        # each row's tare (its first tick's wrench where ft_bias is null, as the exported step's init)
+        bias = jax.vmap(lambda t, q, qd, w: step.init(q[0], qd[0], t0=t[0],
+                                                      wrench=None if has_bias else w[0][None, :]).ft_bias)(
+            rows.t, rows.q, rows.qd, rows.wrench)                                              # (R, 6)
+        # the terms are computed tick by tick inside the scan (vmap over R), not for every row and
+        # tick at once: their intermediates (M, the Jacobians, the link rotations) for R x T would
+        # be ~2 kB a row-tick, 42 GB at 4096 rows x 10 s x 500 Hz on a GPU
+        raw = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v[:, 1:], 0, 1),
+                                     (rows.t, rows.q, rows.qd, rows.current, rows.wrench))     # (T-1, R, ...)
 
         # 2. one scan over time; the carry holds every candidate x row
         def init(params, t, q, qd, w):
@@ -234,17 +238,17 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
 
         # the candidate axis outside, rows inside; the tick's terms are shared by the candidates
         both = jax.vmap(jax.vmap(one, in_axes=(None, 0, 0, 0)), in_axes=(0, 0, None, None))
-        xs = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), terms)                     # (T-1, R, ...)
         if p_d_fixed is None:                # hold the pose of the row's first tick (as the exported step)
             pd = jax.vmap(lambda q, qd: step_kinematics(robot, q, qd)[4][:3, 3])(rows.q[:, 0], rows.qd[:, 0])
         else:
             pd = jnp.broadcast_to(jnp.asarray(p_d_fixed, dt_), (rows.q.shape[0], 3))
 
-        def body(c, x):
+        def body(c, raw_k):
+            x = jax.vmap(tick)(*raw_k, bias, z_fx)               # the tick's candidate-free terms, (R, ...)
             if s.isolation == "least_squares":      # the link frames depend on q only: once per row and tick
                 x = dict(x, frames=jax.vmap(lambda q: link_frames(robot, q))(x["q"]))
             return both(gains_batch, c, x, pd)
-        _, ys = jax.lax.scan(body, carry0, xs)                                                   # (T-1, P, R)
+        _, ys = jax.lax.scan(body, carry0, raw)                                                  # (T-1, P, R)
         ys = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), ys)                        # (P, R, T-1)
         first = lambda v, fill: jnp.concatenate([jnp.full(v.shape[:-1] + (1,), fill, v.dtype), v], -1)  # noqa: E731
         contact, link = first(ys["contact"], False), first(ys["link"], 0)
