@@ -145,3 +145,21 @@ def test_candidates_in_chunks_equal_one_call():
     assert np.asarray(parts.false_alarm_time_s).shape == (7, 3)
     with pytest.raises(ValueError, match="max_candidate_row_ticks"):
         ev.in_chunks(f, g, R, 0)
+
+
+@slow
+def test_terms_in_blocks_of_ticks_equal_one_block(case, monkeypatch):
+    """Where R x T exceeds TERM_ROW_TICKS the candidate-free terms run in blocks of ticks (the
+    last padded): the detection figures equal the one-block program's (the case's, 3 rows of up to
+    1000 ticks, here in blocks of 70 ticks: 15 blocks, the last padded by 51)."""
+    robot, recs, evs, cands, m = case
+    rows = ev.rows_from_recordings(recs, evs, polishing=[np.ones(len(recs[0]["t"]), bool), None, None])
+    monkeypatch.setattr(ev, "TERM_ROW_TICKS", 3 * 70)
+    f = ev.evaluator(robot, RATE, cands[0], admittance=False)          # traced now: blocks of 70 ticks
+    mb = f(ev.stack_gains(cands, robot.n), rows)
+    for k in ("detections", "false_episodes", "event_links"):
+        np.testing.assert_array_equal(np.asarray(getattr(mb, k)), np.asarray(getattr(m, k)), err_msg=k)
+    for k in ("false_alarm_time_s", "delays_s", "isolation_accuracy"):
+        np.testing.assert_allclose(np.asarray(getattr(mb, k)), np.asarray(getattr(m, k)), rtol=1e-12, atol=1e-12,
+                                   err_msg=k)
+    assert np.isfinite(np.asarray(m.delays_s)).sum() >= 6                 # events detected, so delays compared

@@ -7,11 +7,11 @@ prints. Each row is a recording (real or simulated): initialised on its first ti
 tick's wrench when ``ft_bias`` is null, like ``urhrc run`` and ``urhrc detect``), updated on the
 others.
 
-The program: one ``lax.scan`` over time; at each tick the candidate-free terms of every row
-(``M qd``, ``beta`` of eq. (3) with the model's stateless effects, ``tau_e``, the load ``K i``,
-and for the admittance figures ``p``, ``J_p``, its damped pseudoinverse and ``J_w``; ``vmap``
-over R, once for all candidates), then for every candidate x row (``vmap`` over P x R, the carry
-holds them all): the input checks, the residual recursion, stateful effects (friction with memory,
+The program: the candidate-free terms of every tick (``M qd``, ``beta`` of eq. (3) with the
+model's stateless effects, ``tau_e``, the load ``K i``, and for the admittance figures ``p``,
+``J_p``, its damped pseudoinverse and ``J_w``; ``vmap`` over R and T, once for all candidates, in
+blocks of ticks when R x T exceeds :data:`TERM_ROW_TICKS`); then a ``lax.scan`` over time whose
+carry holds every candidate x row (``vmap`` over P x R inside the scan): the input checks, the residual recursion, stateful effects (friction with memory,
 backlash), the detector and the admittance law of eq. (5) with its limits; then the scoring.
 
 The admittance figures of a replay are those of the **commanded** motion (the rows are replayed
@@ -205,11 +205,24 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         bias = jax.vmap(lambda t, q, qd, w: step.init(q[0], qd[0], t0=t[0],
                                                       wrench=None if has_bias else w[0][None, :]).ft_bias)(
             rows.t, rows.q, rows.qd, rows.wrench)                                              # (R, 6)
-        # the terms are computed tick by tick inside the scan (vmap over R), not for every row and
-        # tick at once: their intermediates (M, the Jacobians, the link rotations) for R x T would
-        # be ~2 kB a row-tick, 42 GB at 4096 rows x 10 s x 500 Hz on a GPU
-        raw = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v[:, 1:], 0, 1),
-                                     (rows.t, rows.q, rows.qd, rows.current, rows.wrench))     # (T-1, R, ...)
+        # the terms are computed for blocks of B ticks x R rows at once (vmap over both), each block
+        # followed by its scan: one block for the whole row when R x T fits TERM_ROW_TICKS, else
+        # blocks (the intermediates -- M, the Jacobians, the link rotations -- are ~2 kB a row-tick:
+        # all of 4096 rows x 10 s x 500 Hz at once was a 42 GB allocation on a GPU)
+        R_, Tm = int(rows.q.shape[0]), int(rows.q.shape[1]) - 1
+        B = max(1, min(Tm, TERM_ROW_TICKS // max(R_, 1)))
+        nb = -(-Tm // B)
+
+        def blocks(v):                   # (R, T, ...) -> (nb, R, B, ...), the last block padded by repetition
+            v = v[:, 1:]
+            if nb * B > Tm:
+                v = jnp.concatenate([v, jnp.repeat(v[:, -1:], nb * B - Tm, 1)], 1)
+            return jnp.swapaxes(v.reshape((R_, nb, B) + v.shape[2:]), 0, 1)
+        raw = jax.tree_util.tree_map(blocks, (rows.t, rows.q, rows.qd, rows.current, rows.wrench))
+
+        def terms_of(raw_b):             # (R, B, ...) -> the block's candidate-free terms (B, R, ...)
+            x = jax.vmap(lambda *a: jax.vmap(lambda *b: tick(*b, a[-2], a[-1]))(*a[:-2]))(*raw_b, bias, z_fx)
+            return jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), x)
 
         # 2. one scan over time; the carry holds every candidate x row
         def init(params, t, q, qd, w):
@@ -243,12 +256,16 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         else:
             pd = jnp.broadcast_to(jnp.asarray(p_d_fixed, dt_), (rows.q.shape[0], 3))
 
-        def body(c, raw_k):
-            x = jax.vmap(tick)(*raw_k, bias, z_fx)               # the tick's candidate-free terms, (R, ...)
+        def body(c, x):
             if s.isolation == "least_squares":      # the link frames depend on q only: once per row and tick
                 x = dict(x, frames=jax.vmap(lambda q: link_frames(robot, q))(x["q"]))
             return both(gains_batch, c, x, pd)
-        _, ys = jax.lax.scan(body, carry0, raw)                                                  # (T-1, P, R)
+
+        if nb == 1:                      # one block: no outer loop
+            _, ys = jax.lax.scan(body, carry0, terms_of(jax.tree_util.tree_map(lambda v: v[0], raw)))  # (T-1, P, R)
+        else:
+            _, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(raw_b)), carry0, raw)  # (nb, B, P, R)
+            ys = jax.tree_util.tree_map(lambda v: v.reshape((nb * B,) + v.shape[2:])[:Tm], ys)   # (T-1, P, R)
         ys = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), ys)                        # (P, R, T-1)
         first = lambda v, fill: jnp.concatenate([jnp.full(v.shape[:-1] + (1,), fill, v.dtype), v], -1)  # noqa: E731
         contact, link = first(ys["contact"], False), first(ys["link"], 0)
@@ -294,6 +311,10 @@ _EVALUATORS: dict = {}
 #: device at the peak: 1.5e8 is ~13 GB). A larger batch runs in chunks of candidates, each the same
 #: program (the last chunk padded with copies of its last candidate), so the figures do not change.
 MAX_CANDIDATE_ROW_TICKS = 150_000_000
+
+#: row x tick products whose candidate-free terms one block computes at once (~2 kB each at the
+#: peak: 1e6 is ~2 GB); a longer row x time runs in blocks of ticks (the same figures).
+TERM_ROW_TICKS = 1_000_000
 
 
 def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None = None, pre: float = PRE,
