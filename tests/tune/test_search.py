@@ -121,22 +121,15 @@ def test_search_command_needs_some_loss_rows(capsys):
 
 
 def test_objective_limits_in_closed_form():
-    """Each broken constraint of the objective adds 10 x its relative excess and n_events + 2 (a
-    candidate inside every bound ranks first), nothing inside its bound."""
+    """Each constraint of the objective adds 10 x its relative excess, nothing inside its bound."""
     m = {"misses": np.array([0, 0, 0, 1]), "delay_median": np.array([0.1, 0.1, 0.1, np.nan]),
          "false_alarm_time": np.array([0.005, 0.02, 0.005, 0.0]), "false_episodes": np.array([3, 3, 9, 0]),
          "isolation_accuracy": np.array([0.5, 0.5, 0.25, np.nan])}
     f0 = S.objective(m, 4, 0.01)
-    np.testing.assert_allclose(f0, [0.1, 0.1 + 10.0 * 1.0 + 6.0, 0.1, 1.0 + 1.0])
+    np.testing.assert_allclose(f0, [0.1, 0.1 + 10.0 * 1.0, 0.1, 1.0 + 1.0])
     f = S.objective(m, 4, 0.01, {"max_episodes": 4.0, "min_isolation": 0.5})
-    # episodes: 10 relu((e + 1) / 5 - 1) + 6 broken: 0, 0, 10 + 6; isolation: 10 relu(1 - iso / 0.5)
-    # + 6 broken, NaN as 0: 0, 0, 5 + 6, 10 + 6
-    np.testing.assert_allclose(f - f0, [0.0, 0.0, 10.0 + 6.0 + 5.0 + 6.0, 10.0 + 6.0])
-    # a small excess no longer buys misses: 3 misses inside the bounds rank before 0 misses 1 % outside
-    m2 = {"misses": np.array([3, 0]), "delay_median": np.array([0.1, 0.1]), "false_alarm_time": np.array([0.0, 0.0]),
-          "isolation_accuracy": np.array([0.5, 0.495])}
-    f2 = S.objective(m2, 4, 0.01, {"min_isolation": 0.5})
-    assert f2[0] < f2[1] and S.excesses(m2, {"min_isolation": 0.5})["min_isolation"][1] == pytest.approx(0.01)
+    # episodes: 10 relu((e + 1) / 5 - 1): 0, 0, 10; isolation: 10 relu(1 - iso / 0.5), NaN as 0: 0, 0, 5, 10
+    np.testing.assert_allclose(f - f0, [0.0, 0.0, 10.0 + 5.0, 10.0])
 
 
 def test_pooled_scores_weights_isolation_by_detections():

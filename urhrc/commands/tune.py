@@ -362,14 +362,6 @@ def _tune_search(a, rep) -> int:
         pp = S_["paper_on_loss"]
         print(f"paper gains on the same rows: {pp['misses']:.0f} missed, isolation {pp['isolation_accuracy']:.3f}, "
               f"{pp['false_episodes']:.0f} false episode(s); limits {S_['limits']}")
-    from urhrc.tune.search import excesses
-    broken = [f"{k} {100 * float(e[0]):.1f} % over its bound" for k, e in
-              excesses({k: np.array([v]) for k, v in L.items()}, S_.get("limits")).items() if e[0] > 0]
-    if L["false_alarm_time"] > bar:
-        broken.insert(0, f"false-alarm time {100 * L['false_alarm_time']:.2f} % > {100 * bar:g} %")
-    if broken:
-        print(f"urhrc tune: warning: no candidate of this search met every bound; the pick breaks "
-              f"{', '.join(broken)} (more generations, a larger --popsize, or looser bounds)", file=sys.stderr)
     if res.closed_loop is not None:
         c = res.closed_loop
         mm = lambda v, f=".4f": ("n/a (no contact-free polishing)" if v is None or not math.isfinite(float(v))  # noqa: E731

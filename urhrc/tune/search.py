@@ -154,13 +154,9 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
 
     ``limits`` adds constraints of the same form (``weight`` per relative excess, ``limits["weight"]``,
     default 10), each taken only where its metric is in ``m``; the weight also multiplies the
-    false-alarm term. Every broken constraint (the false-alarm time's included) also adds
-    ``n_events + 2``, more than every miss and the delay together: a candidate within all the
-    bounds always ranks before one outside any (the constraints are hard for the pick; outside
-    them the excess still orders the candidates, so the search is led back inside). Without that
-    step a small relative excess was cheaper than misses (on 4096 simulated scenarios the pick
-    had isolation 0.636 against the paper gains' floor 0.720 and 1211 misses, where the paper
-    gains, inside every bound, miss 2534).
+    false-alarm term. With many events in the loss (simulated rows) a weight of 10 lets the
+    search buy misses with a broken constraint: the workflow then sets ``weight = n_events + 1``
+    (a constraint outranks every miss).
 
     * ``max_episodes``: false episodes (``m["false_episodes"]``, summed over the loss's rows) <=
       this count: ``10 relu((episodes + 1) / (max_episodes + 1) - 1)``;
@@ -174,32 +170,17 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     fa = np.asarray(m["false_alarm_time"], float)
     lim = limits or {}
     w = float(lim.get("weight") or 10.0)
-    step = float(n_events) + 2.0
-
-    def term(excess):                  # excess: the relative excess over a bound (<= 0 inside it)
-        return w * np.maximum(excess, 0.0) + step * (excess > 0)
-    f = misses + d + term(fa / max_false - 1.0)
-    for e in excesses(m, limits).values():
-        f = f + term(e)
-    return f
-
-
-def excesses(m: dict, limits: dict | None) -> dict:
-    """The relative excess over each bound of ``limits`` that ``m`` has a metric for (name -> (P,);
-    > 0: broken): ``max_episodes`` ``(episodes + 1) / (max_episodes + 1) - 1``, ``min_isolation``
-    ``1 - isolation / min_isolation`` (NaN isolation counts as 0), ``max_polish``
-    ``polish / max_polish - 1`` (NaN polishing counts as 0)."""
-    lim, out = limits or {}, {}
+    f = misses + d + w * np.maximum(fa / max_false - 1.0, 0.0)
     if lim.get("max_episodes") is not None and "false_episodes" in m:
         e = np.asarray(m["false_episodes"], float)
-        out["max_episodes"] = (e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0
+        f = f + w * np.maximum((e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0, 0.0)
     if lim.get("min_isolation") and "isolation_accuracy" in m:
         iso = np.nan_to_num(np.asarray(m["isolation_accuracy"], float), nan=0.0)
-        out["min_isolation"] = 1.0 - iso / float(lim["min_isolation"])
+        f = f + w * np.maximum(1.0 - iso / float(lim["min_isolation"]), 0.0)
     if lim.get("max_polish") and "polish" in m:
         pol = np.nan_to_num(np.asarray(m["polish"], float), nan=0.0)
-        out["max_polish"] = pol / float(lim["max_polish"]) - 1.0
-    return out
+        f = f + w * np.maximum(pol / float(lim["max_polish"]) - 1.0, 0.0)
+    return f
 
 
 @dataclasses.dataclass(frozen=True)
