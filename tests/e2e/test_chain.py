@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 
 import urhrc
+from conftest import TEST_XLA_FLAGS
 from urhrc import io
 from urhrc.cli import main
 from urhrc.model.effects import REGISTRY
@@ -186,6 +187,13 @@ def readme_run(tmp_path_factory):
               + "urhrc export --robot m1/ --gains gains.json --rate 125 --out step1.urhrc --quiet\n"
               + "urhrc run --step step1.urhrc --robot replay://rec/joint2_heldout.csv --out replay1/ --quiet\n")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # as a user runs it: XLA's default flags, not the suite's (tests/conftest.py TEST_XLA_FLAGS); the
+    # chain is an optimisation over a stick-slip simulation, and another code generator's rounding
+    # took it to other gains (a replay that stops on the acceleration limit)
+    flags = " ".join(f for f in env.get("XLA_FLAGS", "").split() if f not in TEST_XLA_FLAGS.split())
+    env.pop("XLA_FLAGS", None)
+    if flags:
+        env["XLA_FLAGS"] = flags
     r = subprocess.run(["bash", "-c", script], cwd=d, env=env, capture_output=True, text=True, timeout=3600)
     (d / "chain.log").write_text(r.stdout + r.stderr)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]

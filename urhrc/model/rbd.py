@@ -84,21 +84,11 @@ def evaluate(kernel, robot, params, make_geometry, *xs):
     if _is_concrete((robot, params)):
         if _is_concrete(xs):         # an eager call: one compiled program, not op-by-op dispatch
             return _eager(kernel)(make_geometry(robot, params, dt), *xs)
-        return _closed(kernel, lambda: _geometry_program(make_geometry)(robot, params, dt))(*xs)
+        return _closed(kernel, lambda: make_geometry(robot, params, dt))(*xs)
     return _operand(kernel)(make_geometry(robot, params, dt), *xs)
 
 
 _EAGER = {}
-_GEOMETRY = {}
-
-
-def _geometry_program(make_geometry):
-    """``make_geometry`` as one jitted program (the dtype static): a constant robot's geometry is
-    evaluated at trace time, and op by op that was ~60 tiny programs compiled the first time, about
-    2 s of every trace of the dynamics in a fresh process; one program per robot structure instead."""
-    if make_geometry not in _GEOMETRY:
-        _GEOMETRY[make_geometry] = jax.jit(make_geometry, static_argnums=(2,))
-    return _GEOMETRY[make_geometry]
 
 
 def _eager(kernel):

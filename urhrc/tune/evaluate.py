@@ -261,8 +261,13 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                 x = dict(x, frames=jax.vmap(lambda q: link_frames(robot, q))(x["q"]))
             return both(gains_batch, c, x, pd)
 
-        if nb == 1:                      # one block: no outer loop
-            _, ys = jax.lax.scan(body, carry0, terms_of(jax.tree_util.tree_map(lambda v: v[0], raw)))  # (T-1, P, R)
+        if nb == 1:                      # one block: no outer loop (the program of bdb0cc7, bit for bit)
+            def row_terms(t, q, qd, i, w, fx0):
+                st = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else w[0][None, :])
+                return jax.vmap(lambda *a: tick(*a, st.ft_bias, fx0))(t[1:], q[1:], qd[1:], i[1:], w[1:])
+            terms = jax.vmap(row_terms)(rows.t, rows.q, rows.qd, rows.current, rows.wrench, z_fx)  # (R, T-1, ...)
+            xs = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), terms)                     # (T-1, R, ...)
+            _, ys = jax.lax.scan(body, carry0, xs)                                                   # (T-1, P, R)
         else:
             _, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(raw_b)), carry0, raw)  # (nb, B, P, R)
             ys = jax.tree_util.tree_map(lambda v: v.reshape((nb * B,) + v.shape[2:])[:Tm], ys)   # (T-1, P, R)
