@@ -11,8 +11,8 @@ The program: the candidate-free terms of every tick (``M qd``, ``beta`` of eq. (
 model's stateless effects, ``tau_e``, the load ``K i``, and for the admittance figures ``p``,
 ``J_p``, its damped pseudoinverse and ``J_w``; ``vmap`` over R and T, once for all candidates, in
 blocks of ticks when R x T exceeds :data:`TERM_ROW_TICKS`); then a ``lax.scan`` over time whose
-carry holds every candidate x row (``vmap`` over P x R inside the scan): the input checks, the residual recursion, stateful effects (friction with memory,
-backlash), the detector and the admittance law of eq. (5) with its limits; then the scoring.
+carry holds every candidate x row (``vmap`` over P x R inside the scan): the input checks, the
+residual recursion, stateful effects (friction with memory, backlash), the detector and the admittance law of eq. (5) with its limits; then the scoring.
 
 The admittance figures of a replay are those of the **commanded** motion (the rows are replayed
 open loop, as ``urhrc detect`` does; a closed-loop rollout is :func:`urhrc.tune.closed_loop`):
@@ -201,28 +201,23 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                 x.update(q=qk, pos=Tf[:3, 3], Jp=Jp, Jpinv=Jpinv, Jw=Jf[3:])
             return x
 
+        def row_terms(bias, fx0, t, q, qd, i, w):        # one row's ticks (B,): their candidate-free terms
+            return jax.vmap(lambda *a: tick(*a, bias, fx0))(t, q, qd, i, w)
+
+        def terms_of(bias, raw_b):       # raw_b: (R, B, ...) -> the terms (B, R, ...)
+            return jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), jax.vmap(row_terms)(bias, z_fx, *raw_b))
+
         # each row's tare (its first tick's wrench where ft_bias is null, as the exported step's init)
         bias = jax.vmap(lambda t, q, qd, w: step.init(q[0], qd[0], t0=t[0],
                                                       wrench=None if has_bias else w[0][None, :]).ft_bias)(
             rows.t, rows.q, rows.qd, rows.wrench)                                              # (R, 6)
-        # the terms are computed for blocks of B ticks x R rows at once (vmap over both), each block
-        # followed by its scan: one block for the whole row when R x T fits TERM_ROW_TICKS, else
-        # blocks (the intermediates -- M, the Jacobians, the link rotations -- are ~2 kB a row-tick:
-        # all of 4096 rows x 10 s x 500 Hz at once was a 42 GB allocation on a GPU)
+        # the terms of all ticks at once when R x T fits TERM_ROW_TICKS, else in blocks of B ticks,
+        # each followed by its scan (the intermediates -- M, the Jacobians, the link rotations --
+        # are ~2 kB a row-tick: all of 4096 rows x 10 s x 500 Hz at once was 42 GB on a GPU)
         R_, Tm = int(rows.q.shape[0]), int(rows.q.shape[1]) - 1
         B = max(1, min(Tm, TERM_ROW_TICKS // max(R_, 1)))
         nb = -(-Tm // B)
-
-        def blocks(v):                   # (R, T, ...) -> (nb, R, B, ...), the last block padded by repetition
-            v = v[:, 1:]
-            if nb * B > Tm:
-                v = jnp.concatenate([v, jnp.repeat(v[:, -1:], nb * B - Tm, 1)], 1)
-            return jnp.swapaxes(v.reshape((R_, nb, B) + v.shape[2:]), 0, 1)
-        raw = jax.tree_util.tree_map(blocks, (rows.t, rows.q, rows.qd, rows.current, rows.wrench))
-
-        def terms_of(raw_b):             # (R, B, ...) -> the block's candidate-free terms (B, R, ...)
-            x = jax.vmap(lambda *a: jax.vmap(lambda *b: tick(*b, a[-2], a[-1]))(*a[:-2]))(*raw_b, bias, z_fx)
-            return jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), x)
+        raw = tuple(v[:, 1:] for v in (rows.t, rows.q, rows.qd, rows.current, rows.wrench))  # (R, T-1, ...)
 
         # 2. one scan over time; the carry holds every candidate x row
         def init(params, t, q, qd, w):
@@ -261,15 +256,14 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                 x = dict(x, frames=jax.vmap(lambda q: link_frames(robot, q))(x["q"]))
             return both(gains_batch, c, x, pd)
 
-        if nb == 1:                      # one block: no outer loop (the program of bdb0cc7, bit for bit)
-            def row_terms(t, q, qd, i, w, fx0):
-                st = step.init(q[0], qd[0], t0=t[0], wrench=None if has_bias else w[0][None, :])
-                return jax.vmap(lambda *a: tick(*a, st.ft_bias, fx0))(t[1:], q[1:], qd[1:], i[1:], w[1:])
-            terms = jax.vmap(row_terms)(rows.t, rows.q, rows.qd, rows.current, rows.wrench, z_fx)  # (R, T-1, ...)
-            xs = jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), terms)                     # (T-1, R, ...)
-            _, ys = jax.lax.scan(body, carry0, xs)                                                   # (T-1, P, R)
+        if nb == 1:
+            _, ys = jax.lax.scan(body, carry0, terms_of(bias, raw))                                 # (T-1, P, R)
         else:
-            _, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(raw_b)), carry0, raw)  # (nb, B, P, R)
+            def blocks(v):               # (R, T-1, ...) -> (nb, R, B, ...), the last block padded by repetition
+                v = jnp.concatenate([v, jnp.repeat(v[:, -1:], nb * B - Tm, 1)], 1)
+                return jnp.swapaxes(v.reshape((R_, nb, B) + v.shape[2:]), 0, 1)
+            _, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(bias, raw_b)), carry0,
+                                 tuple(blocks(v) for v in raw))                                   # (nb, B, P, R)
             ys = jax.tree_util.tree_map(lambda v: v.reshape((nb * B,) + v.shape[2:])[:Tm], ys)   # (T-1, P, R)
         ys = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), ys)                        # (P, R, T-1)
         first = lambda v, fill: jnp.concatenate([jnp.full(v.shape[:-1] + (1,), fill, v.dtype), v], -1)  # noqa: E731
@@ -312,8 +306,8 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
 
 _EVALUATORS: dict = {}
 
-#: candidate x row x tick products per call of the compiled program (about 86 bytes each on the
-#: device at the peak: 1.5e8 is ~13 GB). A larger batch runs in chunks of candidates, each the same
+#: candidate x row x tick products per call of the compiled program (the per-tick outputs of every
+#: candidate x row stay on the device until they are scored). A larger batch runs in chunks of candidates, each the same
 #: program (the last chunk padded with copies of its last candidate), so the figures do not change.
 MAX_CANDIDATE_ROW_TICKS = 150_000_000
 
@@ -340,8 +334,7 @@ def evaluate(model, gains_batch, rows: Rows, *, rate: float, base: dict | None =
       admittance: also run eq. (5) for the polishing and reorientation figures (else NaN; faster).
       max_candidate_row_ticks: the most P x R x T one call may hold (default
         :data:`MAX_CANDIDATE_ROW_TICKS`): above it the candidates run in equal chunks (the per-tick
-        flags of every candidate x row stay on the device until they are scored: 4096 rows x 10 s
-        x 500 Hz x 24 candidates in one call needs ~42 GB).
+        flags of every candidate x row stay on the device until they are scored).
 
     Returns:
       :class:`Metrics`, arrays with the leading axis P.
