@@ -104,6 +104,16 @@ def test_search_lands_on_the_planted_optimum():
     fa = res.metrics["false_alarm_time"][front]
     d = res.metrics["delay_median"][front]
     assert np.all(np.diff(fa) >= 0) and np.all(np.diff(d) < 0)
+    # restarts (tune --restarts): short runs from the far start with three seeds; merged, the pick is
+    # the least objective of all, each run's candidates are those of the run alone, and the merged
+    # pick is no worse than the best single run's
+    short = [S.search(evaluate, 2, 4, S.SearchOptions(max_false=1e-4, generations=6, popsize=16, sigma=0.2,
+                                                     seed=k, x0=x0)) for k in range(3)]
+    merged = S.merge(short, 1e-4)
+    assert len(merged.f) == sum(len(r.f) for r in short)
+    assert merged.f[merged.best] == min(r.f.min() for r in short)
+    again = S.search(evaluate, 2, 4, S.SearchOptions(max_false=1e-4, generations=6, popsize=16, sigma=0.2, seed=2, x0=x0))
+    np.testing.assert_array_equal(merged.x[-len(again.f):], again.x)
 
 
 def test_encode_is_the_inverse_of_values():
@@ -130,6 +140,25 @@ def test_objective_limits_in_closed_form():
     f = S.objective(m, 4, 0.01, {"max_episodes": 4.0, "min_isolation": 0.5})
     # episodes: 10 relu((e + 1) / 5 - 1): 0, 0, 10; isolation: 10 relu(1 - iso / 0.5), NaN as 0: 0, 0, 5, 10
     np.testing.assert_allclose(f - f0, [0.0, 0.0, 10.0 + 5.0, 10.0])
+
+
+def test_pick_is_within_every_bound_first():
+    """The pick (best_index) ranks a candidate inside every bound before one outside any, however
+    cheap its penalty: 1 % under the isolation floor with 0 misses loses to 3 misses inside it,
+    and with none inside the least objective wins."""
+    m = {"misses": np.array([0, 3, 5]), "delay_median": np.array([0.1, 0.1, 0.1]),
+         "false_alarm_time": np.array([0.0, 0.0, 0.02]), "isolation_accuracy": np.array([0.495, 0.5, 0.9])}
+    lim = {"min_isolation": 0.5}
+    f = S.objective(m, 8, 0.01, lim)
+    np.testing.assert_allclose(f, [0.1 + 10.0 * 0.01, 3.1, 5.1 + 10.0])
+    assert np.argmin(f) == 0 and S.best_index(f, m, 0.01, lim) == 1
+    ex = S.excesses(m, 0.01, lim)
+    np.testing.assert_allclose(ex["min_isolation"], [0.01, 0.0, -0.8])
+    np.testing.assert_allclose(ex["false_alarm_time"], [-1.0, -1.0, 1.0])
+    # none inside (the floor raised above every candidate): the least objective
+    lim2 = {"min_isolation": 0.95}
+    f2 = S.objective(m, 8, 0.01, lim2)
+    assert S.best_index(f2, m, 0.01, lim2) == int(np.argmin(f2))
 
 
 def test_pooled_scores_weights_isolation_by_detections():

@@ -184,6 +184,9 @@ def main_tune(argv=None) -> int:
                    help="--method search: a named --max-false (high 3 %%, medium 1.5 %%, low 0.5 %%)")
     p.add_argument("--generations", type=positive(int), default=30, help="--method search: CMA-ES generations")
     p.add_argument("--popsize", type=positive(int), default=24, help="--method search: candidates per generation")
+    p.add_argument("--restarts", type=positive(int), default=1, metavar="N",
+                   help="--method search: N independent runs (search seeds --seed, --seed + 1, ...); the pick is the "
+                        "least objective over every candidate of every run")
     p.add_argument("--max-episodes", type=_episodes, default="base", metavar="PER_MIN",
                    help="--method search: false episodes allowed on the loss's rows (summed over them): 'base' "
                         "(default: no more than the --base gains have there), a rate per contact-free minute, or "
@@ -288,7 +291,8 @@ def _tune_search(a, rep) -> int:
         opts = TuneOptions(max_false=a.max_false, sensitivity=a.sensitivity, generations=a.generations,
                            popsize=a.popsize, seed=a.seed, pushes=a.real_pushes, max_episodes=a.max_episodes,
                            isolation=None if a.isolation == "none" else a.isolation, resync=a.resync or 5,
-                           polish=a.polish, kr_scales=a.kr_scales, draws=a.plant_draws, miss_weight=a.miss_weight)
+                           polish=a.polish, kr_scales=a.kr_scales, draws=a.plant_draws, miss_weight=a.miss_weight,
+                           restarts=a.restarts)
         bar = opts.bar()
         check_bar = bar if a.check_max_false is None else float(a.check_max_false)
         sim_loss = None
@@ -304,7 +308,8 @@ def _tune_search(a, rep) -> int:
     where = " and ".join(x for x in (
         f"{a.scenarios} simulated scenarios x {a.duration:g} s at {a.rate:g} Hz (pooled, a rollout every "
         f"{opts.resync} generations)" if use_sim else "", f"each contact-free recording of {a.real}" if a.real else "") if x)
-    rep.say(f"search: {a.generations} generations x {a.popsize} candidates, false-alarm time <= {100 * bar:g} % on "
+    rep.say(f"search: {a.generations} generations x {a.popsize} candidates"
+            + (f" x {a.restarts} restarts" if a.restarts > 1 else "") + f", false-alarm time <= {100 * bar:g} % on "
             f"{where} (the first generation compiles the replay)")
     t0 = time.perf_counter()
     with rep.stage("searching", done=False):
@@ -340,7 +345,8 @@ def _tune_search(a, rep) -> int:
         f"closed loop on the pick, factors {','.join(f'{s:g}' for s in opts.kr_scales)})" if use_sim else "",
         f"the contact-free recordings of {a.real} with planted pushes" if a.real else "") if x)
     g["notes"] = (f"picked by `urhrc tune --method search` (evosax {opts.strategy}, {a.generations} x {a.popsize} "
-                  f"candidates, exact scores of the hard detector; false-alarm time <= {bar:g}, false episodes "
+                  f"candidates" + (f" in each of {a.restarts} restarts (seeds {a.seed}-{a.seed + a.restarts - 1})"
+                                   if a.restarts > 1 else "") + f", exact scores of the hard detector; false-alarm time <= {bar:g}, false episodes "
                   f"{a.max_episodes}, isolation {a.isolation}, polishing {a.polish if use_sim else None}"
                   + (f", {a.plant_draws} draw(s) of {a.real_pushes} pushes per rest recording, misses weighted by "
                      f"{a.miss_weight}" if a.real else "") + f") on {seen}, "
@@ -362,6 +368,13 @@ def _tune_search(a, rep) -> int:
         pp = S_["paper_on_loss"]
         print(f"paper gains on the same rows: {pp['misses']:.0f} missed, isolation {pp['isolation_accuracy']:.3f}, "
               f"{pp['false_episodes']:.0f} false episode(s); limits {S_['limits']}")
+    from urhrc.tune.search import excesses
+    ex = excesses({k: np.array([v]) for k, v in L.items()}, bar, S_.get("limits"))
+    broken = [f"{k} {100 * float(e[0]):.1f} % over its bound" for k, e in ex.items() if e[0] > 0]
+    if broken:
+        print(f"urhrc tune: warning: no candidate of this search met every bound; the pick breaks "
+              f"{', '.join(broken)} (fix: more --generations, a larger --popsize, --restarts, or looser bounds)",
+              file=sys.stderr)
     if res.closed_loop is not None:
         c = res.closed_loop
         mm = lambda v, f=".4f": ("n/a (no contact-free polishing)" if v is None or not math.isfinite(float(v))  # noqa: E731

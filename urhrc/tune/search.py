@@ -9,7 +9,8 @@ band of the base gains, ``th_vel`` as a factor on its speed growth, ``base_rate`
 ``th_steady``, ``settle_time``, ``min_on``, ``min_off``, ``move_hold`` and the release ratio
 ``th_off / th_on``).
 
-The objective is the user's (:func:`objective`): fewest misses, then the lowest median delay,
+The objective is the user's (:func:`objective`, the pick :func:`best_index`: within every bound
+first): fewest misses, then the lowest median delay,
 subject to false-alarm time <= ``max_false`` on every recording of the loss (as ``urhrc tune
 --check`` and ``urhrc regress --recordings`` hold each recording to its bar; ``FA`` below is the
 largest per-recording false-alarm time):
@@ -144,6 +145,38 @@ def gains_of(x, gains: dict, extra: dict, band, vel, n: int = 6, space=SPACE) ->
     return out
 
 
+def excesses(m: dict, max_false: float, limits: dict | None = None) -> dict:
+    """The relative excess over each bound that ``m`` has a metric for: name -> (P,), > 0 where the
+    bound is broken: ``false_alarm_time`` ``FA / max_false - 1``; of ``limits`` (:func:`objective`)
+    ``max_episodes`` ``(episodes + 1) / (max_episodes + 1) - 1``, ``min_isolation``
+    ``1 - isolation / min_isolation`` (NaN isolation counts as 0) and ``max_polish``
+    ``polish / max_polish - 1`` (NaN polishing counts as 0)."""
+    lim = limits or {}
+    out = {"false_alarm_time": np.asarray(m["false_alarm_time"], float) / max_false - 1.0}
+    if lim.get("max_episodes") is not None and "false_episodes" in m:
+        e = np.asarray(m["false_episodes"], float)
+        out["max_episodes"] = (e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0
+    if lim.get("min_isolation") and "isolation_accuracy" in m:
+        iso = np.nan_to_num(np.asarray(m["isolation_accuracy"], float), nan=0.0)
+        out["min_isolation"] = 1.0 - iso / float(lim["min_isolation"])
+    if lim.get("max_polish") and "polish" in m:
+        pol = np.nan_to_num(np.asarray(m["polish"], float), nan=0.0)
+        out["max_polish"] = pol / float(lim["max_polish"]) - 1.0
+    return out
+
+
+def best_index(f, m: dict, max_false: float, limits: dict | None = None) -> int:
+    """The pick: the least objective ``f`` (N,) among the candidates within every bound
+    (:func:`excesses` <= 0), and the least ``f`` of all only where none is (the bounds are hard for
+    the pick: a candidate that breaks one never ranks before one that breaks none, however cheap
+    its excess in ``f``; :func:`objective`'s penalties only lead the search back inside)."""
+    f = np.asarray(f, float)
+    ok = np.all([e <= 0.0 for e in excesses(m, max_false, limits).values()], axis=0)
+    if not np.any(ok):
+        return int(np.argmin(f))
+    return int(np.flatnonzero(ok)[np.argmin(f[ok])])
+
+
 def objective(m: dict, n_events: int, max_false: float, limits: dict | None = None):
     """The scalar to minimise per candidate (module docstring); ``m``: ``misses``, ``delay_median``
     [s] (NaN: nothing detected), ``false_alarm_time`` (the largest per-recording fraction), each (P,).
@@ -155,8 +188,10 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     ``limits`` adds constraints of the same form (``weight`` per relative excess, ``limits["weight"]``,
     default 10), each taken only where its metric is in ``m``; the weight also multiplies the
     false-alarm term. With many events in the loss (simulated rows) a weight of 10 lets the
-    search buy misses with a broken constraint: the workflow then sets ``weight = n_events + 1``
-    (a constraint outranks every miss).
+    search buy misses with a broken constraint: the workflow then sets ``weight = n_events + 1``.
+    These penalties are what CMA-ES is told (they lead it back inside the bounds); the pick is
+    :func:`best_index`, for which the bounds are hard: a small relative excess could still be
+    cheaper than many misses (4096 simulated scenarios: isolation 0.636 against the floor 0.720).
 
     * ``max_episodes``: false episodes (``m["false_episodes"]``, summed over the loss's rows) <=
       this count: ``10 relu((episodes + 1) / (max_episodes + 1) - 1)``;
@@ -167,19 +202,10 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
     misses = np.asarray(m["miss_cost"] if "miss_cost" in m else m["misses"], float)
     d = np.asarray(m["delay_strong"] if "delay_strong" in m else m["delay_median"], float)
     d = np.where(np.isfinite(d), d, 1.0)
-    fa = np.asarray(m["false_alarm_time"], float)
-    lim = limits or {}
-    w = float(lim.get("weight") or 10.0)
-    f = misses + d + w * np.maximum(fa / max_false - 1.0, 0.0)
-    if lim.get("max_episodes") is not None and "false_episodes" in m:
-        e = np.asarray(m["false_episodes"], float)
-        f = f + w * np.maximum((e + 1.0) / (float(lim["max_episodes"]) + 1.0) - 1.0, 0.0)
-    if lim.get("min_isolation") and "isolation_accuracy" in m:
-        iso = np.nan_to_num(np.asarray(m["isolation_accuracy"], float), nan=0.0)
-        f = f + w * np.maximum(1.0 - iso / float(lim["min_isolation"]), 0.0)
-    if lim.get("max_polish") and "polish" in m:
-        pol = np.nan_to_num(np.asarray(m["polish"], float), nan=0.0)
-        f = f + w * np.maximum(pol / float(lim["max_polish"]) - 1.0, 0.0)
+    w = float((limits or {}).get("weight") or 10.0)
+    f = misses + d
+    for e in excesses(m, max_false, limits).values():
+        f = f + w * np.maximum(e, 0.0)
     return f
 
 
@@ -273,9 +299,23 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
     x = np.concatenate(xs)
     metrics = {k: np.concatenate([np.asarray(mm[k]) for mm in ms]) for k in ms[0]}
     f = np.concatenate(fs)
-    return SearchResult(x=x, metrics=metrics, f=f, best=int(np.argmin(f)), history=hist,
+    return SearchResult(x=x, metrics=metrics, f=f, best=best_index(f, metrics, opts.max_false, opts.limits), history=hist,
                         wall_s=time.perf_counter() - t0, n_events=n_events,
                         limits=opts.limits)
+
+
+def merge(results: list, max_false: float) -> SearchResult:
+    """One :class:`SearchResult` of several runs over the same loss (restarts with other seeds):
+    every candidate of each, in order; the pick :func:`best_index` over all (``max_false`` and the
+    first run's limits); ``history`` the runs' histories one after the other; ``wall_s`` their sum."""
+    r0 = results[0]
+    if len(results) == 1:
+        return r0
+    f = np.concatenate([r.f for r in results])
+    metrics = {k: np.concatenate([np.asarray(r.metrics[k]) for r in results]) for k in r0.metrics}
+    return SearchResult(x=np.concatenate([r.x for r in results]), metrics=metrics, f=f,
+                        best=best_index(f, metrics, max_false, r0.limits), history=[h for r in results for h in r.history],
+                        wall_s=float(sum(r.wall_s for r in results)), n_events=r0.n_events, limits=r0.limits)
 
 
 def pareto(res: SearchResult) -> np.ndarray:
@@ -297,5 +337,5 @@ def pareto(res: SearchResult) -> np.ndarray:
 
 
 def pick(res: SearchResult, max_false: float) -> int:
-    """The candidate of the run for another ``max_false``: the least objective under it."""
-    return int(np.argmin(objective(res.metrics, res.n_events, max_false, res.limits)))
+    """The candidate of the run for another ``max_false``: :func:`best_index` under it."""
+    return best_index(objective(res.metrics, res.n_events, max_false, res.limits), res.metrics, max_false, res.limits)

@@ -77,6 +77,10 @@ class TuneOptions:
         detected push; ``"band"``: a miss costs ``min(1, strength)`` and the delay is the median
         over the pushes of strength >= 1 (:func:`urhrc.tune.rows.push_strength`: a push within the
         static friction band may be held by friction, invisible in the current).
+      restarts: independent runs of the search, with the seeds ``seed``, ``seed + 1``, ...; every
+        candidate of every run is kept and the pick is the least objective of all (CMA-ES lands in
+        different places from different seeds: runs C and D of docs/tuning.md). With simulated
+        scenarios each run starts from the start gains' rollout, as a run of its own would.
       resync: with simulated scenarios, generations between closed-loop rollouts of the CMA-ES mean.
       polish: with simulated scenarios, the polishing figure allowed, as a multiple of the paper
         gains' (None: not constrained). kr_scales: factors on the start gains' K_r tried closed loop
@@ -97,6 +101,7 @@ class TuneOptions:
     isolation: str | None = "paper"
     draws: int = 1
     miss_weight: str = "count"
+    restarts: int = 1
     resync: int = 5
     polish: float | None = 1.2
     kr_scales: tuple = (0.5, 1.0, 2.0)
@@ -331,6 +336,8 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         raise ValueError("nothing to search on: give the robot's recordings (--real) or simulated scenarios")
     if opts.miss_weight not in ("count", "band"):
         raise ValueError(f"miss_weight {opts.miss_weight!r}: expected 'count' or 'band'; fix: --miss-weight band")
+    if int(opts.restarts) < 1:
+        raise ValueError(f"restarts must be >= 1, got {opts.restarts!r}; fix: e.g. --restarts 4")
     say = say or (lambda m: None)
     groups = []      # (rows, robot, rate, base gains, admittance, pooled, sources, strength)
     loss = chk = None
@@ -453,15 +460,26 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                             seed=opts.seed, strategy=opts.strategy, x0=x0, limits=limits or None)
     if sopts.limits is None:
         sopts = dataclasses.replace(sopts, limits=limits)          # the same dict: resync may fill it
-    res = S.search(evaluate, S.dims(robot.n), n_events, sopts, progress,
-                   resync=resync if sim is not None else None, every=max(int(opts.resync), 0))
+    runs = []
+    for k in range(int(opts.restarts)):
+        if k and sim is not None:            # each run from the start gains' rows, as a run of its own
+            rollout(x0, f"the start gains, restart {k + 1}")
+            set_limits()
+        runs.append(S.search(evaluate, S.dims(robot.n), n_events, dataclasses.replace(sopts, seed=opts.seed + k),
+                             progress, resync=resync if sim is not None else None, every=max(int(opts.resync), 0)))
+        if opts.restarts > 1:
+            say(f"restart {k + 1}/{opts.restarts} (seed {opts.seed + k}): best objective {runs[-1].f.min():.4g}")
+    res = S.merge(runs, bar)
     pick_from = res
     closed = None
     if sim is not None:
         # the rows changed with each rollout: the best candidates scored again on the last rows
         K = int(opts.finalists or 2 * opts.popsize)
-        order = np.argsort(res.f, kind="stable")
-        keep, seen = [], set()
+        # within every bound on their own rows first (best_index), the start point always (it is the
+        # fallback within the bounds)
+        ok = np.all([e <= 0.0 for e in S.excesses(res.metrics, bar, limits).values()], axis=0)
+        order = np.lexsort((res.f, ~ok))
+        keep, seen = [0], {tuple(np.round(res.x[0], 9))}
         for i in order:
             key = tuple(np.round(res.x[i], 9))
             if key not in seen:
@@ -478,7 +496,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
             ms.append({k: np.asarray(v)[:len(xb)] for k, v in m.items()})
         mf = {k: np.concatenate([m[k] for m in ms]) for k in ms[0]}
         ff = S.objective(mf, n_events, bar, limits)
-        pick_from = S.SearchResult(x=xf, metrics=mf, f=ff, best=int(np.argmin(ff)), history=res.history,
+        pick_from = S.SearchResult(x=xf, metrics=mf, f=ff, best=S.best_index(ff, mf, bar, limits), history=res.history,
                                    wall_s=res.wall_s, n_events=n_events, limits=dict(limits))
     b = pick_from.best
     front = S.pareto(pick_from)
@@ -525,6 +543,8 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                         "closed_loop": closed,
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
+                                   "restarts": int(opts.restarts),
+                                   "restart_best": [float(r.f.min()) for r in runs],
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
                                    "isolation": opts.isolation, "draws": opts.draws, "miss_weight": opts.miss_weight,
                                    "polish": opts.polish if sim is not None else None,
