@@ -232,3 +232,25 @@ def test_gains_file_runs_the_scored_detector():
     for f in ("th_on", "th_off", "rest_band", "th_move"):
         np.testing.assert_allclose(np.asarray(getattr(p, f)), np.asarray(getattr(det, f)[0]), rtol=2e-3, err_msg=f)
     np.testing.assert_allclose(np.asarray(out["G"]), np.asarray(G[0]), rtol=1e-3)
+
+
+def test_hard_constraints_lead_the_search_to_the_bound():
+    """Planted: 100 events, misses 100 (1 - x_0), isolation 1 - x_0 against a floor of 0.5, so the
+    least objective within the bounds is at x_0 = 0.5 (50 misses), while the soft penalty makes
+    x_0 = 1 (0 misses, 10 x the relative excess 1 = 10) the least of all. Told the hard ranking,
+    CMA-ES ends at the bound; told the penalties alone, it goes past it, and only the pick keeps
+    within it (best_index)."""
+    def evaluate(x):
+        u = np.clip(np.asarray(x)[:, 0], 0.0, 1.0)
+        return {"misses": 100.0 * (1.0 - u), "delay_median": np.full(len(u), 0.1),
+                "false_alarm_time": np.zeros(len(u)), "isolation_accuracy": 1.0 - u}
+    out = {}
+    for c in ("hard", "soft"):
+        opts = S.SearchOptions(max_false=0.01, generations=30, popsize=12, sigma=0.1, seed=0, x0=np.array([0.2, 0.5]),
+                               limits={"min_isolation": 0.5}, constraints=c)
+        res = S.search(evaluate, 2, 100, opts)
+        u = res.x[:, 0]
+        out[c] = (u[res.best], float(np.mean(u[-12:])))
+    assert abs(out["hard"][0] - 0.5) < 0.01 and out["hard"][0] <= 0.5
+    assert abs(out["hard"][1] - 0.5) < 0.05                     # the last generation sits at the bound
+    assert out["soft"][1] > 0.7 and out["soft"][0] <= 0.5       # past it; the pick still within it

@@ -184,6 +184,11 @@ def main_tune(argv=None) -> int:
                    help="--method search: a named --max-false (high 3 %%, medium 1.5 %%, low 0.5 %%)")
     p.add_argument("--generations", type=positive(int), default=30, help="--method search: CMA-ES generations")
     p.add_argument("--popsize", type=positive(int), default=24, help="--method search: candidates per generation")
+    p.add_argument("--constraints", default="hard", choices=["hard", "soft"],
+                   help="--method search: hard (default): CMA-ES ranks every candidate within the bounds (false-alarm "
+                        "time, episodes, isolation, polishing) before every one outside; soft: the penalties alone "
+                        "(the runs of docs/tuning.md before 2026-12-22 13:30 UTC). The pick is within the bounds first "
+                        "either way")
     p.add_argument("--restarts", type=positive(int), default=1, metavar="N",
                    help="--method search: N independent runs (search seeds --seed, --seed + 1, ...); the pick is the "
                         "least objective over every candidate of every run")
@@ -292,7 +297,7 @@ def _tune_search(a, rep) -> int:
                            popsize=a.popsize, seed=a.seed, pushes=a.real_pushes, max_episodes=a.max_episodes,
                            isolation=None if a.isolation == "none" else a.isolation, resync=a.resync or 5,
                            polish=a.polish, kr_scales=a.kr_scales, draws=a.plant_draws, miss_weight=a.miss_weight,
-                           restarts=a.restarts)
+                           restarts=a.restarts, constraints=a.constraints)
         bar = opts.bar()
         check_bar = bar if a.check_max_false is None else float(a.check_max_false)
         sim_loss = None
@@ -346,7 +351,8 @@ def _tune_search(a, rep) -> int:
         f"the contact-free recordings of {a.real} with planted pushes" if a.real else "") if x)
     g["notes"] = (f"picked by `urhrc tune --method search` (evosax {opts.strategy}, {a.generations} x {a.popsize} "
                   f"candidates" + (f" in each of {a.restarts} restarts (seeds {a.seed}-{a.seed + a.restarts - 1})"
-                                   if a.restarts > 1 else "") + f", exact scores of the hard detector; false-alarm time <= {bar:g}, false episodes "
+                                   if a.restarts > 1 else "") + f", exact scores of the hard detector, {a.constraints} constraints; false-alarm time <= {bar:g}, "
+                  f"false episodes "
                   f"{a.max_episodes}, isolation {a.isolation}, polishing {a.polish if use_sim else None}"
                   + (f", {a.plant_draws} draw(s) of {a.real_pushes} pushes per rest recording, misses weighted by "
                      f"{a.miss_weight}" if a.real else "") + f") on {seen}, "

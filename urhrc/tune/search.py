@@ -220,6 +220,11 @@ class SearchOptions:
       x0: start point (d,) in the unit cube (default the middle).
       limits: further constraints of :func:`objective` (``max_episodes``, ``min_isolation``,
         ``max_polish``; None: only the false-alarm time).
+      constraints: what CMA-ES is told. ``"hard"``: :func:`objective` plus ``n_events + 2`` where
+        any bound is broken, so every candidate within the bounds ranks before every one outside
+        (the ranks CMA-ES sees follow the pick, :func:`best_index`; outside, the penalties still
+        order the candidates toward the bounds); ``"soft"``: :func:`objective` alone (the runs of
+        docs/tuning.md made before 2026-12-22 13:30 UTC).
     """
 
     max_false: float = 0.01
@@ -230,6 +235,7 @@ class SearchOptions:
     strategy: str = "CMA_ES"
     x0: Any = None
     limits: Any = None
+    constraints: str = "hard"
 
 
 class SearchResult(NamedTuple):
@@ -238,7 +244,7 @@ class SearchResult(NamedTuple):
     Attributes:
       x: (N, d) candidates. metrics: name -> (N,) arrays (``misses``, ``delay_median`` [s],
       ``false_alarm_time``, ...). f: (N,) objective. best: index of the pick.
-      history: per generation, the best objective so far. wall_s: [s]. n_events: events of the loss.
+      history: per generation, the objective of the pick so far (:func:`best_index`). wall_s: [s]. n_events: events of the loss.
       limits: the constraints the objective used (:func:`objective`).
     """
 
@@ -267,7 +273,17 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
         of the rows they were scored on.
     """
     import evosax.algorithms as algos
+    if opts.constraints not in ("hard", "soft"):
+        raise ValueError(f"constraints {opts.constraints!r}: expected 'hard' or 'soft'; fix: --constraints hard")
     t0 = time.perf_counter()
+
+    def told(f, m):
+        """What CMA-ES ranks (SearchOptions.constraints)."""
+        if opts.constraints == "soft":
+            return f
+        broken = np.any([e > 0.0 for e in excesses(m, opts.max_false, opts.limits).values()], axis=0)
+        return f + (float(n_events) + 2.0) * broken
+
     x0 = jnp.full((d,), 0.5) if opts.x0 is None else jnp.asarray(opts.x0, float)
     es = getattr(algos, opts.strategy)(population_size=opts.popsize, solution=x0)
     params = es.default_params
@@ -291,9 +307,11 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
         f = objective(m, n_events, opts.max_false, opts.limits)
         # the clipped point is what was scored; CMA-ES is told the score plus the distance outside
         pen = np.sum((np.asarray(pop) - xp) ** 2, -1)
-        state, _ = es.tell(kt, pop, jnp.asarray(f + pen), state, params)
+        state, _ = es.tell(kt, pop, jnp.asarray(told(f, m) + pen), state, params)
         xs.append(xp), ms.append(m), fs.append(f)
-        hist.append(float(min(np.min(a) for a in fs)))
+        mm = {k: np.concatenate([np.asarray(a[k]) for a in ms]) for k in m}
+        ff = np.concatenate(fs)
+        hist.append(float(ff[best_index(ff, mm, opts.max_false, opts.limits)]))
         if progress is not None:
             progress(g, hist[-1], time.perf_counter() - t0)
     x = np.concatenate(xs)

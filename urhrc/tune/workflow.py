@@ -81,6 +81,9 @@ class TuneOptions:
         candidate of every run is kept and the pick is the least objective of all (CMA-ES lands in
         different places from different seeds: runs C and D of docs/tuning.md). With simulated
         scenarios each run starts from the start gains' rollout, as a run of its own would.
+      constraints: what CMA-ES is told (:class:`~urhrc.tune.search.SearchOptions`): ``"hard"``
+        ranks every candidate within the bounds before every one outside; ``"soft"`` the
+        penalties alone. The pick is within every bound first either way.
       resync: with simulated scenarios, generations between closed-loop rollouts of the CMA-ES mean.
       polish: with simulated scenarios, the polishing figure allowed, as a multiple of the paper
         gains' (None: not constrained). kr_scales: factors on the start gains' K_r tried closed loop
@@ -102,6 +105,7 @@ class TuneOptions:
     draws: int = 1
     miss_weight: str = "count"
     restarts: int = 1
+    constraints: str = "hard"
     resync: int = 5
     polish: float | None = 1.2
     kr_scales: tuple = (0.5, 1.0, 2.0)
@@ -457,7 +461,8 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
     if sim is not None:
         limits["weight"] = float(max(10, n_events + 1))     # a broken constraint outranks every miss
     sopts = S.SearchOptions(max_false=bar, generations=opts.generations, popsize=opts.popsize, sigma=opts.sigma,
-                            seed=opts.seed, strategy=opts.strategy, x0=x0, limits=limits or None)
+                            seed=opts.seed, strategy=opts.strategy, x0=x0, limits=limits or None,
+                            constraints=opts.constraints)
     if sopts.limits is None:
         sopts = dataclasses.replace(sopts, limits=limits)          # the same dict: resync may fill it
     runs = []
@@ -543,7 +548,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                         "closed_loop": closed,
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
-                                   "restarts": int(opts.restarts),
+                                   "restarts": int(opts.restarts), "constraints": opts.constraints,
                                    "restart_best": [float(r.f.min()) for r in runs],
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
                                    "isolation": opts.isolation, "draws": opts.draws, "miss_weight": opts.miss_weight,
