@@ -184,11 +184,10 @@ def main_tune(argv=None) -> int:
                    help="--method search: a named --max-false (high 3 %%, medium 1.5 %%, low 0.5 %%)")
     p.add_argument("--generations", type=positive(int), default=30, help="--method search: CMA-ES generations")
     p.add_argument("--popsize", type=positive(int), default=24, help="--method search: candidates per generation")
-    p.add_argument("--constraints", default="hard", choices=["hard", "soft"],
-                   help="--method search: hard (default): CMA-ES ranks every candidate within the bounds (false-alarm "
-                        "time, episodes, isolation, polishing) before every one outside; soft: the penalties alone "
-                        "(the runs of docs/tuning.md before 2026-12-22 13:30 UTC). The pick is within the bounds first "
-                        "either way")
+    p.add_argument("--constraints", default="soft", choices=["soft", "hard"],
+                   help="--method search: what CMA-ES is told. soft (default): penalties per relative excess over "
+                        "the bounds (false-alarm time, episodes, isolation, polishing); hard: every candidate within "
+                        "the bounds ranks before every one outside. The pick is within the bounds first either way")
     p.add_argument("--restarts", type=positive(int), default=1, metavar="N",
                    help="--method search: N independent runs (search seeds --seed, --seed + 1, ...); the pick is the "
                         "least objective over every candidate of every run")

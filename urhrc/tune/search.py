@@ -220,11 +220,14 @@ class SearchOptions:
       x0: start point (d,) in the unit cube (default the middle).
       limits: further constraints of :func:`objective` (``max_episodes``, ``min_isolation``,
         ``max_polish``; None: only the false-alarm time).
-      constraints: what CMA-ES is told. ``"hard"``: :func:`objective` plus ``n_events + 2`` where
-        any bound is broken, so every candidate within the bounds ranks before every one outside
-        (the ranks CMA-ES sees follow the pick, :func:`best_index`; outside, the penalties still
-        order the candidates toward the bounds); ``"soft"``: :func:`objective` alone (the runs of
-        docs/tuning.md made before 2026-12-22 13:30 UTC).
+      constraints: what CMA-ES is told; the pick is :func:`best_index` either way. ``"soft"``
+        (default): :func:`objective`, its penalties per relative excess; ``"hard"``: plus
+        ``n_events + 2`` where any bound is broken, so every candidate within the bounds ranks
+        before every one outside (outside, the penalties still order them toward the bounds). At
+        the README's GPU size (4096 scenarios, 10 generations; docs/tuning.md) "soft" picked 2437
+        misses within every bound, "hard" 3525: the penalties let CMA-ES cross the region outside
+        the bounds, and the pick keeps within them. "hard" ends at a bound where the soft
+        penalties would carry the search past it (tests/tune/test_search.py).
     """
 
     max_false: float = 0.01
@@ -235,7 +238,7 @@ class SearchOptions:
     strategy: str = "CMA_ES"
     x0: Any = None
     limits: Any = None
-    constraints: str = "hard"
+    constraints: str = "soft"
 
 
 class SearchResult(NamedTuple):

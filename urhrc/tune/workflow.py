@@ -81,9 +81,9 @@ class TuneOptions:
         candidate of every run is kept and the pick is the least objective of all (CMA-ES lands in
         different places from different seeds: runs C and D of docs/tuning.md). With simulated
         scenarios each run starts from the start gains' rollout, as a run of its own would.
-      constraints: what CMA-ES is told (:class:`~urhrc.tune.search.SearchOptions`): ``"hard"``
-        ranks every candidate within the bounds before every one outside; ``"soft"`` the
-        penalties alone. The pick is within every bound first either way.
+      constraints: what CMA-ES is told (:class:`~urhrc.tune.search.SearchOptions`): ``"soft"``
+        (default) the penalties; ``"hard"`` ranks every candidate within the bounds before every
+        one outside. The pick is within every bound first either way.
       resync: with simulated scenarios, generations between closed-loop rollouts of the CMA-ES mean.
       polish: with simulated scenarios, the polishing figure allowed, as a multiple of the paper
         gains' (None: not constrained). kr_scales: factors on the start gains' K_r tried closed loop
@@ -105,7 +105,7 @@ class TuneOptions:
     draws: int = 1
     miss_weight: str = "count"
     restarts: int = 1
-    constraints: str = "hard"
+    constraints: str = "soft"
     resync: int = 5
     polish: float | None = 1.2
     kr_scales: tuple = (0.5, 1.0, 2.0)
@@ -445,16 +445,22 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
     x0 = S.encode(S.base_values(gs, gs), robot.n)
     if sim is not None:
         rollout(x0, "the start gains")
+    def set_episodes():
+        """The false-episode bound on the rows scored now (renewed with each rollout, as the others)."""
+        nonlocal start
+        if opts.max_episodes == "base":
+            start = {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
+            limits["max_episodes"] = start["false_episodes"]
+        elif opts.max_episodes is not None:
+            limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
+
     set_limits()
-    if opts.max_episodes == "base":
-        start = {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
-        limits["max_episodes"] = start["false_episodes"]
-    elif opts.max_episodes is not None:
-        limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
+    set_episodes()
 
     def resync(xm):
         rollout(xm, "the CMA-ES mean")
         set_limits()
+        set_episodes()
 
     n_events = (loss.n_events if loss is not None else 0) + (
         int(np.asarray(groups[-1][0].ev_valid).sum()) if sim is not None else 0)
@@ -470,6 +476,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         if k and sim is not None:            # each run from the start gains' rows, as a run of its own
             rollout(x0, f"the start gains, restart {k + 1}")
             set_limits()
+            set_episodes()
         runs.append(S.search(evaluate, S.dims(robot.n), n_events, dataclasses.replace(sopts, seed=opts.seed + k),
                              progress, resync=resync if sim is not None else None, every=max(int(opts.resync), 0)))
         if opts.restarts > 1:
