@@ -181,9 +181,9 @@ def sim_rows(traces, scen) -> Rows:
     ev_valid = np.array(pad([[True] * len(x) for x in evs], False))
     hold = np.asarray(scen.motion) == HOLD
     m = traces.meas
-    dtype = np.asarray(m.q).dtype
-    f = lambda x: jnp.asarray(np.asarray(x, dtype))  # noqa: E731
-    return Rows(t=f(np.broadcast_to(t, (B, T))), q=f(m.q), qd=f(m.qd), current=f(m.current), wrench=f(m.wrench),
+    dtype = jnp.asarray(m.q).dtype
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731      (the measurements stay where the rollout left them)
+    return Rows(t=jnp.broadcast_to(f(t), (B, T)), q=f(m.q), qd=f(m.qd), current=f(m.current), wrench=f(m.wrench),
                 mask=jnp.ones((B, T), bool), ev_start=f(ev_start), ev_end=f(ev_end), ev_link=jnp.asarray(ev_link),
                 ev_valid=jnp.asarray(ev_valid), ev_push=jnp.asarray(ev_valid & hold[:, None]),
                 polishing=jnp.asarray(np.asarray(lab.polishing, bool)), hold=jnp.asarray(hold))

@@ -396,9 +396,6 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         ps = candidates(sim_state["p0s"], G, det) if sim is not None else None
         return pr, ps
 
-    def evaluate(x):
-        return scores_of(*batches(x))
-
     def closed_params(x):
         """Unbatched closed-loop HRCParams of candidate x (d,)."""
         return _unbatch(batches(np.asarray(x)[None])[1])
@@ -419,19 +416,42 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         return {k: float(np.asarray(v)[0]) for k, v in scores_of(pr, ps).items()}
 
     limits, paper, start = {}, None, None
+    if opts.isolation not in ("paper", None):
+        raise ValueError(f"isolation {opts.isolation!r}: expected 'paper' or None")
 
-    def set_limits():
-        nonlocal paper
-        if opts.isolation == "paper" or opts.max_episodes is not None or (sim is not None and opts.polish):
-            paper = paper_now()
+    def apply_limits(pap, sta):
+        """The bounds from the paper gains' (``pap``) and the start gains' (``sta``) scores on the
+        rows scored now (dicts of floats; None where not needed)."""
+        nonlocal paper, start
+        paper, start = pap, sta
         if opts.isolation == "paper":
             iso = paper["isolation_accuracy"]
             if np.isfinite(iso) and iso > 0:
                 limits["min_isolation"] = iso
-        elif opts.isolation is not None:
-            raise ValueError(f"isolation {opts.isolation!r}: expected 'paper' or None")
         if sim is not None and opts.polish and np.isfinite(paper.get("polish", np.nan)) and paper["polish"] > 0:
             limits["max_polish"] = float(opts.polish) * paper["polish"]
+        if opts.max_episodes == "base":
+            limits["max_episodes"] = start["false_episodes"]
+        elif opts.max_episodes is not None:
+            limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
+
+    extra = {}
+
+    def evaluate(x):
+        """Scores (P,) of candidates ``x`` (P, d). With simulated rows the paper gains and the start
+        point ride in the same batch (P + 2): the bounds are renewed from the rows scored now, with
+        no evaluation of their own after a rollout (:func:`apply_limits`)."""
+        if sim is None:
+            return scores_of(*batches(x))
+        if not extra:
+            extra.update(real=paper_batch(False, 1), sim=paper_batch(True, 1))
+        P = len(x)
+        pr, ps = batches(np.concatenate([np.asarray(x), x0[None]]))
+        cat = lambda b, pp: jax.tree_util.tree_map(lambda a, c: jnp.concatenate([a, c.astype(a.dtype)]), b, pp)  # noqa: E731
+        m = scores_of(cat(pr, extra["real"]), cat(ps, extra["sim"]))
+        row = lambda i: {k: float(np.asarray(v)[i]) for k, v in m.items()}  # noqa: E731
+        apply_limits(row(P + 1), row(P))
+        return {k: np.asarray(v)[:P] for k, v in m.items()}
 
     def rollout(x, why):
         t0 = time.perf_counter()
@@ -445,22 +465,15 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
     x0 = S.encode(S.base_values(gs, gs), robot.n)
     if sim is not None:
         rollout(x0, "the start gains")
-    def set_episodes():
-        """The false-episode bound on the rows scored now (renewed with each rollout, as the others)."""
-        nonlocal start
-        if opts.max_episodes == "base":
-            start = {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
-            limits["max_episodes"] = start["false_episodes"]
-        elif opts.max_episodes is not None:
-            limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
-
-    set_limits()
-    set_episodes()
+        evaluate(np.repeat(x0[None], opts.popsize, 0))         # the bounds on the first rows
+    else:
+        need = opts.isolation == "paper" or opts.max_episodes is not None
+        apply_limits(paper_now() if need else None,
+                     {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
+                     if opts.max_episodes == "base" else None)
 
     def resync(xm):
-        rollout(xm, "the CMA-ES mean")
-        set_limits()
-        set_episodes()
+        rollout(xm, "the CMA-ES mean")       # the next evaluation renews the bounds on its rows
 
     n_events = (loss.n_events if loss is not None else 0) + (
         int(np.asarray(groups[-1][0].ev_valid).sum()) if sim is not None else 0)
@@ -474,9 +487,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
     runs = []
     for k in range(int(opts.restarts)):
         if k and sim is not None:            # each run from the start gains' rows, as a run of its own
-            rollout(x0, f"the start gains, restart {k + 1}")
-            set_limits()
-            set_episodes()
+            rollout(x0, f"the start gains, restart {k + 1}")        # the search's first evaluation renews the bounds
         runs.append(S.search(evaluate, S.dims(robot.n), n_events, dataclasses.replace(sopts, seed=opts.seed + k),
                              progress, resync=resync if sim is not None else None, every=max(int(opts.resync), 0)))
         if opts.restarts > 1:
