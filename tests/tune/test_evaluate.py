@@ -38,7 +38,10 @@ def case():
 
 @slow
 def test_evaluate_equals_urhrc_detect(case):
+    from urhrc.hrc.gains import validate
     robot, recs, evs, cands, m = case
+    assert validate(dict(cands[0]), robot.n)["isolation"] == "least_squares"
+    links = []
     for p, g in enumerate(cands):
         per = []
         for r, (a, e) in enumerate(zip(recs, evs)):
@@ -50,6 +53,11 @@ def test_evaluate_equals_urhrc_detect(case):
             d = np.array([np.nan if x is None else x for x in s["delays_s"]])
             got = np.asarray(m.delays_s[p, r, :len(e)])
             assert np.array_equal(np.isnan(got), np.isnan(d)) and np.allclose(got[~np.isnan(d)], d[~np.isnan(d)])
+            # each detected event's link (least squares: the evaluator fits each episode once, after
+            # the scan, from its last peak; urhrc detect's step fits on every peak tick)
+            want = [0 if x is None else int(x) for x in s["isolated_links"]]
+            assert [int(x) for x in np.asarray(m.event_links[p, r, :len(e)])] == want, (p, r)
+            links.extend(x for x in want if x)
         pl = score.pooled(per)
         assert int(m.n_events[p]) == pl["n_events"] == 3 and int(m.detections[p]) == pl["detections"]
         assert float(m.false_alarm_fraction[p]) == pytest.approx(pl["false_alarm_fraction"], abs=1e-12)
@@ -63,6 +71,7 @@ def test_evaluate_equals_urhrc_detect(case):
         iso = pl["isolation_accuracy"]
         assert (np.isnan(float(m.isolation_accuracy[p])) if iso is None
                 else float(m.isolation_accuracy[p]) == pytest.approx(iso))
+    assert len(links) >= 6 and len(set(links)) >= 2        # links compared, and not all the same
     # the candidates differ (the test is not vacuous): lower thresholds flag more, higher miss more
     assert float(m.false_alarm_fraction[1]) > float(m.false_alarm_fraction[0])
     assert int(m.detections[2]) <= int(m.detections[0])

@@ -165,6 +165,26 @@ def isolate_ls(robot, q, r, points, sigma=1.0, tol: float = 6.0, eps: float = 1e
     return pick_link(link_scores(robot, q, r, points, sigma, eps), tol)
 
 
+def latch_peak(link_prev, peak_prev, contact, e, sigma):
+    """The peak tracking of :func:`latch_link` without the fit: ``(take () bool, peak ())``.
+
+    ``take``: this tick is the episode's highest whitened ``||e / sigma||^2`` so far (or its first),
+    so the episode's link is the fit of this tick's ``e``; ``peak``: the episode's largest
+    ``||e / sigma||^2`` after the tick (0 off contact). Arguments as :func:`latch_link`'s."""
+    sig = jnp.broadcast_to(jnp.asarray(sigma, e.dtype), e.shape)
+    strength = jnp.sum((e / sig) ** 2)
+    take = contact & ((link_prev == 0) | (strength >= peak_prev))
+    peak = jnp.where(contact, jnp.where(take, strength, peak_prev), 0.0).astype(e.dtype)
+    return take, peak
+
+
+def episode_link(frames, e, points, sigma, tol):
+    """The link 1..n_links :func:`latch_link` gives an episode whose peak tick (``take``) had the
+    residual ``e`` (n,) and the :func:`link_frames` ``frames``: one fit, int32."""
+    sig = jnp.broadcast_to(jnp.asarray(sigma, e.dtype), e.shape)
+    return pick_link(link_misfits(frames, e, points, sig), tol)
+
+
 def latch_link(link_prev, peak_prev, contact, e, frames, points, sigma, tol):
     """One tick of the least-squares isolation of an episode: ``(link () int32, peak ())``.
 
@@ -179,13 +199,10 @@ def latch_link(link_prev, peak_prev, contact, e, frames, points, sigma, tol):
     While ``contact``: the link of :func:`isolate_ls` at the tick of the largest whitened
     ``||e / sigma||^2`` so far in the episode (the highest signal-to-noise tick); else 0.
     """
-    sig = jnp.broadcast_to(jnp.asarray(sigma, e.dtype), e.shape)
-    strength = jnp.sum((e / sig) ** 2)
-    take = contact & ((link_prev == 0) | (strength >= peak_prev))
+    take, peak = latch_peak(link_prev, peak_prev, contact, e, sigma)
 
     def fit(_):        # only on ticks that can change the link (a branch in the step; a select under vmap)
-        return pick_link(link_misfits(frames() if callable(frames) else frames, e, points, sig), tol)
+        return episode_link(frames() if callable(frames) else frames, e, points, sigma, tol)
     now = jax.lax.cond(take, fit, lambda _: jnp.zeros((), jnp.int32), None)
     link = jnp.where(contact, jnp.where(take, now, link_prev), 0).astype(jnp.int32)
-    peak = jnp.where(contact, jnp.where(take, strength, peak_prev), 0.0).astype(e.dtype)
     return link, peak

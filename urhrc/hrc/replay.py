@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from ..model import effects as fx
 from ..model.small import mv
 from .detection import detection_update
-from .isolation import latch_link, link_frames, link_points
+from .isolation import latch_link, latch_peak, link_frames, link_points
 from .residual import model_torques, residual_beta, residual_recursion
 from .step import GAP, OK, admit, ft_joint_torque, sanitise, select, step_kinematics
 
@@ -39,7 +39,11 @@ class Structure(NamedTuple):
       method: the residual's discretisation (``"exact"`` or ``"euler"``).
       stateful: the robot has stateful effects (their ``model_torques`` run in the scan).
       isolation: the step's isolation rule (``"last_joint"`` or ``"least_squares"``,
-        :mod:`urhrc.hrc.isolation`).
+        :mod:`urhrc.hrc.isolation`), or ``"peak"``: the least-squares rule's peak tracking
+        without its fit (the detector's ``link`` is then 1 in contact, 0 off, and
+        :func:`tick_update` also returns the tick's ``(take, e)``: a caller that needs only each
+        episode's final link fits it once from the ``e`` and ``q`` of its last take,
+        :func:`~urhrc.hrc.isolation.episode_link`; ``urhrc.tune.evaluate``).
     """
 
     dt_nom: float
@@ -79,7 +83,7 @@ def tick_terms(robot, meas, dtype, ft, ft_bias, effects0, s: Structure):
     if s.stateful:
         x.update(q=qk, current=ik, ctq=ctq, g=g, tau_e=tau_e)
     else:
-        if s.isolation == "least_squares":
+        if s.isolation in ("least_squares", "peak"):
             x["q"] = qk
         tau, tau_f, _ = model_torques(robot, effects0, tk, qk, qdk, ik, s.dt_nom)
         x["beta"] = residual_beta(ctq, g, tau_f, tau, tau_e)
@@ -97,7 +101,9 @@ def tick_update(robot, carry, x, params, wrench_valid, s: Structure):
 
     Returns:
       the carry after the tick (a rejected tick keeps it; a gap re-anchors the momentum and the
-      clock) and ``reason`` () int32 (:data:`~urhrc.hrc.step.REASONS`).
+      clock) and ``reason`` () int32 (:data:`~urhrc.hrc.step.REASONS`); with ``s.isolation ==
+      "peak"`` also ``(take () bool, e (n,))``: the tick was accepted and is its episode's peak so
+      far, and the residual less its baseline there.
     """
     r_prev, p_prev, t_prev, fx_state, det = carry
     reason, dt_meas = admit(x["t"], x["finite"], wrench_valid, t_prev, s.dt_nom, s.max_age, s.max_gap, now=x["t"])
@@ -120,5 +126,11 @@ def tick_update(robot, carry, x, params, wrench_valid, s: Structure):
         link, peak = latch_link(det.link, det.iso_peak, det_new.contact, r - det_new.baseline, frames,
                                 link_points(robot), params.detection.iso_sigma, params.detection.iso_tol)
         det_new = det_new._replace(link=link, iso_peak=peak)
+    elif s.isolation == "peak":
+        e = r - det_new.baseline
+        take, peak = latch_peak(det.link, det.iso_peak, det_new.contact, e, params.detection.iso_sigma)
+        det_new = det_new._replace(link=det_new.contact.astype(jnp.int32), iso_peak=peak)
+        det = select(ok, det_new, det)
+        return (r, p_prev, t_prev, fx_state, det), reason, (ok & take, e)
     det = select(ok, det_new, det)
     return (r, p_prev, t_prev, fx_state, det), reason

@@ -40,7 +40,7 @@ from ..hrc import Measurement
 from ..hrc.admittance import damped_pinv, deadzone_residual, limit_positions, uniform_scale
 from ..hrc import replay
 from ..hrc.gains import build_step, step_params, validate
-from ..hrc.isolation import link_frames
+from ..hrc.isolation import episode_link, link_frames, link_points
 from ..hrc.scoring import PRE, pool, row_weights, score_row
 from ..hrc.step import OK, step_kinematics
 from ..model.small import mv
@@ -181,6 +181,12 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
     robot = step.robot
     has_bias = g0["ft_bias"] is not None
     s = replay.structure(robot, g0, rate)
+    # least-squares isolation: only each episode's final link is scored, the fit of its last peak
+    # tick; the scan tracks the peaks ("peak": no fit, no link frames per tick) and, per event, the
+    # e and q of the episode that detects it; one fit per candidate x row x event after the scan
+    deferred = s.isolation == "least_squares"
+    if deferred:
+        s = s._replace(isolation="peak")
     dt_nom = s.dt_nom
     ft0 = step.params.ft
     adm0 = step.params.admittance
@@ -192,17 +198,20 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         z_fx = jax.vmap(lambda q, qd, t: step.init(q, qd, t0=t).residual.effects)(rows.q[:, 0], rows.qd[:, 0], rows.t[:, 0])
 
         # 1. candidate-free terms of every tick (the F/T calibration and damping are the base gains')
-        def tick(tk, qk, qdk, ik, wk, bias, fx0):
+        def tick(tk, qk, qdk, ik, wk, mk, bias, fx0):
             m = Measurement(t=tk, q=qk, qd=qdk, current=ik, wrench=wk, wrench_valid=valid)
+            traw = tk
             x, (qk, Jf, Tf) = replay.tick_terms(robot, m, dt_, ft0, bias, fx0, s)
+            if deferred:
+                x.update(traw=traw, mask=mk)
             if admittance:
                 Jp = Jf[:3]
                 Jpinv, _ = damped_pinv(Jp, jnp.asarray(adm0.w0, dt_), jnp.asarray(adm0.lam_max, dt_))
                 x.update(q=qk, pos=Tf[:3, 3], Jp=Jp, Jpinv=Jpinv, Jw=Jf[3:])
             return x
 
-        def row_terms(bias, fx0, t, q, qd, i, w):        # one row's ticks (B,): their candidate-free terms
-            return jax.vmap(lambda *a: tick(*a, bias, fx0))(t, q, qd, i, w)
+        def row_terms(bias, fx0, t, q, qd, i, w, mk):        # one row's ticks (B,): their candidate-free terms
+            return jax.vmap(lambda *a: tick(*a, bias, fx0))(t, q, qd, i, w, mk)
 
         def terms_of(bias, raw_b):       # raw_b: (R, B, ...) -> the terms (B, R, ...)
             return jax.tree_util.tree_map(lambda v: jnp.swapaxes(v, 0, 1), jax.vmap(row_terms)(bias, z_fx, *raw_b))
@@ -217,7 +226,7 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         R_, Tm = int(rows.q.shape[0]), int(rows.q.shape[1]) - 1
         B = max(1, min(Tm, TERM_ROW_TICKS // max(R_, 1)))
         nb = -(-Tm // B)
-        raw = tuple(v[:, 1:] for v in (rows.t, rows.q, rows.qd, rows.current, rows.wrench))  # (R, T-1, ...)
+        raw = tuple(v[:, 1:] for v in (rows.t, rows.q, rows.qd, rows.current, rows.wrench, rows.mask))  # (R, T-1, ...)
 
         # 2. one scan over time; the carry holds every candidate x row
         def init(params, t, q, qd, w):
@@ -225,10 +234,30 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
             return (st.residual.r, st.residual.p, st.t, st.residual.effects, st.detection, st.qd_cmd)
 
         carry0 = jax.vmap(lambda p: jax.vmap(lambda *a: init(p, *a))(rows.t, rows.q, rows.qd, rows.wrench))(gains_batch)
+        n, E = robot.n, rows.ev_start.shape[1]
+        if deferred:        # + (e, q at the episode's last peak, per event: state, its e and q, the last flag)
+            P0 = jax.tree_util.tree_leaves(gains_batch)[0].shape[0]
+            z = lambda *sh, d=dt_: jnp.zeros((P0, R_) + sh, d)  # noqa: E731
+            carry0 = carry0 + (z(n), z(n), z(E, d=jnp.int32), z(E, n), z(E, n), z(d=bool))
 
-        def one(params, c, x, pd):
-            c, qd_prev = c[:5], c[5]
-            c, reason = replay.tick_update(robot, c, x, params, valid, s)
+        def one(params, c, x, pd, ev):
+            c, qd_prev, lk = c[:5], c[5], c[6:]
+            if deferred:
+                c, reason, (take, e) = replay.tick_update(robot, c, x, params, valid, s)
+                e_pk, q_pk, st, se, sq, prev = lk
+                e_pk = jnp.where(take, e, e_pk)
+                q_pk = jnp.where(take, x["q"], q_pk)
+                # the event's detecting episode, as score_row finds it: the first episode that begins
+                # in [t_start - pre, t_end]; its e and q follow the peak until the episode ends
+                cc = c[4].contact & x["mask"]
+                ev_s, ev_e, ev_v = ev
+                tt = x["traw"]
+                win = (cc & ~prev) & (tt >= ev_s - pre) & (tt <= ev_e) & ev_v                   # (E,)
+                st = jnp.where((st == 0) & win, 1, jnp.where((st == 1) & ~cc, 2, st)).astype(jnp.int32)
+                cp = (st == 1)[:, None]
+                lk = (e_pk, q_pk, st, jnp.where(cp, e_pk[None], se), jnp.where(cp, q_pk[None], sq), cc)
+            else:
+                c, reason = replay.tick_update(robot, c, x, params, valid, s)
             ok = reason == OK
             r, det = c[0], c[4]
             y = dict(contact=det.contact, link=det.link)
@@ -242,28 +271,27 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                 qd = jnp.where(ok, qd, 0.0)
                 y.update(v=jnp.sqrt(jnp.sum(mv(x["Jp"], qd) ** 2)), w=jnp.sqrt(jnp.sum(mv(x["Jw"], qd) ** 2)))
                 qd_prev = qd
-            return c + (qd_prev,), y
+            return c + (qd_prev,) + tuple(lk), y
 
         # the candidate axis outside, rows inside; the tick's terms are shared by the candidates
-        both = jax.vmap(jax.vmap(one, in_axes=(None, 0, 0, 0)), in_axes=(0, 0, None, None))
+        both = jax.vmap(jax.vmap(one, in_axes=(None, 0, 0, 0, 0)), in_axes=(0, 0, None, None, None))
+        evw = (rows.ev_start, rows.ev_end, rows.ev_valid)
         if p_d_fixed is None:                # hold the pose of the row's first tick (as the exported step)
             pd = jax.vmap(lambda q, qd: step_kinematics(robot, q, qd)[4][:3, 3])(rows.q[:, 0], rows.qd[:, 0])
         else:
             pd = jnp.broadcast_to(jnp.asarray(p_d_fixed, dt_), (rows.q.shape[0], 3))
 
         def body(c, x):
-            if s.isolation == "least_squares":      # the link frames depend on q only: once per row and tick
-                x = dict(x, frames=jax.vmap(lambda q: link_frames(robot, q))(x["q"]))
-            return both(gains_batch, c, x, pd)
+            return both(gains_batch, c, x, pd, evw)
 
         if nb == 1:
-            _, ys = jax.lax.scan(body, carry0, terms_of(bias, raw))                                 # (T-1, P, R)
+            cN, ys = jax.lax.scan(body, carry0, terms_of(bias, raw))                                # (T-1, P, R)
         else:
             def blocks(v):               # (R, T-1, ...) -> (nb, R, B, ...), the last block padded by repetition
                 v = jnp.concatenate([v, jnp.repeat(v[:, -1:], nb * B - Tm, 1)], 1)
                 return jnp.swapaxes(v.reshape((R_, nb, B) + v.shape[2:]), 0, 1)
-            _, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(bias, raw_b)), carry0,
-                                 tuple(blocks(v) for v in raw))                                   # (nb, B, P, R)
+            cN, ys = jax.lax.scan(lambda c, raw_b: jax.lax.scan(body, c, terms_of(bias, raw_b)), carry0,
+                                  tuple(blocks(v) for v in raw))                                  # (nb, B, P, R)
             ys = jax.tree_util.tree_map(lambda v: v.reshape((nb * B,) + v.shape[2:])[:Tm], ys)   # (T-1, P, R)
         ys = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), ys)                        # (P, R, T-1)
         first = lambda v, fill: jnp.concatenate([jnp.full(v.shape[:-1] + (1,), fill, v.dtype), v], -1)  # noqa: E731
@@ -274,6 +302,17 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         sc_row = lambda c, lk, t, m, a, b, el, ev, w: score_row(t, m, c, lk, a, b, el, ev, pre, w)  # noqa: E731
         per = jax.vmap(jax.vmap(sc_row), in_axes=(0, 0) + (None,) * 7)(
             contact, link, rows.t, rows.mask, rows.ev_start, rows.ev_end, rows.ev_link, rows.ev_valid, wts)
+        if deferred:        # each detected event's link: one fit of its episode's last peak
+            st, se, sq = cN[8], cN[9], cN[10]
+            pts = link_points(robot)
+
+            def links_of(params, se_, sq_):             # (R, E, n) -> (R, E)
+                d = params.detection
+                f = lambda e, q: episode_link(link_frames(robot, q), e, pts, d.iso_sigma, d.iso_tol)  # noqa: E731
+                return jax.vmap(jax.vmap(f))(se_, sq_)
+            lks = jnp.where(per.detected & (st >= 1), jax.vmap(links_of)(gains_batch, se, sq), 0).astype(jnp.int32)
+            checked = per.detected & (rows.ev_link > 0)[None]
+            per = per._replace(links=lks, iso_hit=jnp.sum(checked & (lks == rows.ev_link[None]), -1).astype(jnp.int32))
         pooled = pool(per)
         nan = jnp.asarray(jnp.nan, dt_)
         if admittance:

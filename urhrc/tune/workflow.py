@@ -331,7 +331,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
       base: the start gains (a gains dict; with recordings, one with the detector keys, e.g.
         ``ur10e_rest.json``): the search starts there, and scales its static friction band
         (``th_move``) and speed growth (``th_vel``).
-      progress: ``f(generation, best objective, wall s)``.
+      progress: ``f(generation, the objective of the pick so far (within the bounds first), wall s)``.
       sim: :class:`SimLoss`: simulated scenarios in the loss too (or alone, ``doc`` None).
       say: ``f(str)`` for messages of the closed-loop stages.
     """
@@ -491,7 +491,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         runs.append(S.search(evaluate, S.dims(robot.n), n_events, dataclasses.replace(sopts, seed=opts.seed + k),
                              progress, resync=resync if sim is not None else None, every=max(int(opts.resync), 0)))
         if opts.restarts > 1:
-            say(f"restart {k + 1}/{opts.restarts} (seed {opts.seed + k}): best objective {runs[-1].f.min():.4g}")
+            say(f"restart {k + 1}/{opts.restarts} (seed {opts.seed + k}): objective of its pick {runs[-1].f[runs[-1].best]:.4g}")
     res = S.merge(runs, bar)
     pick_from = res
     closed = None
@@ -567,7 +567,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                         "search": {"strategy": opts.strategy, "generations": opts.generations,
                                    "popsize": opts.popsize, "sigma": opts.sigma, "seed": opts.seed,
                                    "restarts": int(opts.restarts), "constraints": opts.constraints,
-                                   "restart_best": [float(r.f.min()) for r in runs],
+                                   "restart_pick_objective": [float(r.f[r.best]) for r in runs],
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
                                    "isolation": opts.isolation, "draws": opts.draws, "miss_weight": opts.miss_weight,
                                    "polish": opts.polish if sim is not None else None,
