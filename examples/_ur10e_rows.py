@@ -22,7 +22,8 @@ from urhrc.sim.truth import ur10e_real_truth
 
 RECORDINGS = "data/regress/recordings.json"
 MODEL = "data/models/ur10e_full"
-GAINS = {"paper": None, "ur10e_rest": "data/gains/ur10e_rest.json", "sim-tuned": "data/gains/ur10e_sim_tuned.json"}
+GAINS = {"paper": None, "ur10e_rest": "data/gains/ur10e_rest.json", "sim-tuned": "data/gains/ur10e_sim_tuned.json",
+         "ur10e_tuned": "data/gains/ur10e_tuned.json"}
 
 
 #: seconds kept of each recording: its last ``LAST`` s (the moving runs end with a stop and a rest;
