@@ -535,7 +535,9 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
 
         def score(p, rows_):
             groups[-1][0] = rows_
-            pb = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (opts.popsize,) + jnp.shape(a)), p)
+            # the batch of the search's evaluations (P + 2: the candidates, the start point, the paper
+            # gains), so the compiled program is theirs, not a new one
+            pb = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (opts.popsize + 2,) + jnp.shape(a)), p)
             parts = [score_group(groups[-1], pb)]
             return {k: float(np.asarray(v)[0]) for k, v in pooled_scores(parts, pooled=[True]).items()}
         pp = _unbatch(paper_batch(True, 1))
