@@ -318,7 +318,7 @@ def _tune_search(a, rep) -> int:
     t0 = time.perf_counter()
     with rep.stage("searching", done=False):
         res = tune_gains(opts, a.real_doc if a.real else None, base, progress=lambda g, f, w: rep.say(
-            f"generation {g + 1}/{a.generations}: objective of the pick {f:.4g}, {w:.0f} s"), sim=sim_loss, say=rep.say)
+            f"generation {g + 1}/{a.generations}: objective of the pick {f:.4g}, {w:.1f} s"), sim=sim_loss, say=rep.say)
     g = res.gains
     g["metrics"]["tune_wall_s"] = time.perf_counter() - t0
     held_tab = None
