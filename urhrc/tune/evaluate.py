@@ -200,10 +200,9 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         # 1. candidate-free terms of every tick (the F/T calibration and damping are the base gains')
         def tick(tk, qk, qdk, ik, wk, mk, bias, fx0):
             m = Measurement(t=tk, q=qk, qd=qdk, current=ik, wrench=wk, wrench_valid=valid)
-            traw = tk
             x, (qk, Jf, Tf) = replay.tick_terms(robot, m, dt_, ft0, bias, fx0, s)
-            if deferred:
-                x.update(traw=traw, mask=mk)
+            if deferred:                    # the recorded time (x["t"] is sanitised) and mask, as score_row's
+                x.update(traw=tk, mask=mk)
             if admittance:
                 Jp = Jf[:3]
                 Jpinv, _ = damped_pinv(Jp, jnp.asarray(adm0.w0, dt_), jnp.asarray(adm0.lam_max, dt_))
@@ -303,7 +302,7 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
         per = jax.vmap(jax.vmap(sc_row), in_axes=(0, 0) + (None,) * 7)(
             contact, link, rows.t, rows.mask, rows.ev_start, rows.ev_end, rows.ev_link, rows.ev_valid, wts)
         if deferred:        # each detected event's link: one fit of its episode's last peak
-            st, se, sq = cN[8], cN[9], cN[10]
+            _, _, st, se, sq, _ = cN[6:]                    # the slots one() carries after qd_prev
             pts = link_points(robot)
 
             def links_of(params, se_, sq_):             # (R, E, n) -> (R, E)

@@ -165,13 +165,18 @@ def excesses(m: dict, max_false: float, limits: dict | None = None) -> dict:
     return out
 
 
+def within_bounds(m: dict, max_false: float, limits: dict | None = None) -> np.ndarray:
+    """(P,) bool: every :func:`excesses` <= 0 (the candidate breaks no bound)."""
+    return np.all([e <= 0.0 for e in excesses(m, max_false, limits).values()], axis=0)
+
+
 def best_index(f, m: dict, max_false: float, limits: dict | None = None) -> int:
     """The pick: the least objective ``f`` (N,) among the candidates within every bound
     (:func:`excesses` <= 0), and the least ``f`` of all only where none is (the bounds are hard for
     the pick: a candidate that breaks one never ranks before one that breaks none, however cheap
     its excess in ``f``; :func:`objective`'s penalties only lead the search back inside)."""
     f = np.asarray(f, float)
-    ok = np.all([e <= 0.0 for e in excesses(m, max_false, limits).values()], axis=0)
+    ok = within_bounds(m, max_false, limits)
     if not np.any(ok):
         return int(np.argmin(f))
     return int(np.flatnonzero(ok)[np.argmin(f[ok])])
@@ -284,8 +289,7 @@ def search(evaluate: Callable, d: int, n_events: int, opts: SearchOptions, progr
         """What CMA-ES ranks (SearchOptions.constraints)."""
         if opts.constraints == "soft":
             return f
-        broken = np.any([e > 0.0 for e in excesses(m, opts.max_false, opts.limits).values()], axis=0)
-        return f + (float(n_events) + 2.0) * broken
+        return f + (float(n_events) + 2.0) * ~within_bounds(m, opts.max_false, opts.limits)
 
     x0 = jnp.full((d,), 0.5) if opts.x0 is None else jnp.asarray(opts.x0, float)
     es = getattr(algos, opts.strategy)(population_size=opts.popsize, solution=x0)

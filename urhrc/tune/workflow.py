@@ -500,7 +500,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         K = int(opts.finalists or 2 * opts.popsize)
         # within every bound on their own rows first (best_index), the start point always (it is the
         # fallback within the bounds)
-        ok = np.all([e <= 0.0 for e in S.excesses(res.metrics, bar, limits).values()], axis=0)
+        ok = S.within_bounds(res.metrics, bar, limits)
         order = np.lexsort((res.f, ~ok))
         keep, seen = [0], {tuple(np.round(res.x[0], 9))}
         for i in order:
