@@ -24,6 +24,7 @@ import dataclasses
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from .registry import REGISTRY, Effect
 
@@ -172,6 +173,14 @@ class Robot:
     def astype(self, dtype) -> "Robot":
         """All array leaves cast to ``dtype`` (e.g. ``jnp.float32``)."""
         return jax.tree_util.tree_map(lambda x: np.asarray(x).astype(dtype), self)
+
+
+def static_band(robot: Robot, dtype=None):
+    """(n,) the static friction band ``K S / 2`` [N m] of eq. (23): at rest, static friction holds
+    any joint torque within ``+-K S / 2`` without motion, so the current need not carry it (the
+    Coulomb level ``S`` [A] of :class:`Friction`, the drive gains ``K`` [N m / A] of eq. (6))."""
+    K = jnp.asarray(robot.drive_gain, dtype)
+    return 0.5 * K * jnp.abs(jnp.asarray(robot.friction.S, K.dtype))
 
 
 _SHAPES = {

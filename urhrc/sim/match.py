@@ -22,6 +22,7 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 
 from ..model.kinematics import frame_poses
+from ..model.robot import static_band
 from .recordings import draw_push
 from .rollout import Controller, rollout
 from .scenarios import SUSTAINED, quiet
@@ -41,8 +42,7 @@ def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
     :func:`urhrc.sim.recordings.plant_push`, to plant them into the real rows)."""
     t = np.asarray(arrays["t"])
     T = t[-1] - t[0]
-    K = np.asarray(robot.drive_gain)
-    band = 0.5 * K * np.abs(np.asarray(robot.friction.S))
+    band = np.asarray(static_band(robot))
     out = []
     for k in range(n):
         t0 = t[0] + 0.6 + k * (T - 1.2) / n

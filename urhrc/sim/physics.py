@@ -18,7 +18,7 @@ from ..model import effects as fx
 from ..model.effects import EffectInput
 from ..model.kinematics import contact_torque, frame_poses, point_jacobian
 from ..model.mujoco_model import build_mjmodel
-from ..model.robot import Robot, validate
+from ..model.robot import Robot, static_band, validate
 from . import errors as errs
 from .scenarios import Load
 from .truth import Truth
@@ -114,7 +114,7 @@ def effect_init(truth: Truth, q, qd, bias, t=0.0):
     s = fx.init_state(truth.robot, x)
     if truth.errors is None:
         return s
-    band = 0.5 * jnp.asarray(truth.robot.drive_gain, q.dtype) * jnp.abs(jnp.asarray(truth.robot.friction.S, q.dtype))
+    band = static_band(truth.robot, q.dtype)
     return s, errs.init(truth.errors, q, qd, band)    # the model-error processes' state beside the effects'
 
 
@@ -165,7 +165,7 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
         return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ref, state
     # the model-error processes: a torque on the joints no model knows; the load the servo holds
     # (an external torque's estimate, for the release) from its feedback, quasi-statically
-    band = 0.5 * K * jnp.abs(jnp.asarray(r.friction.S, dt))
+    band = static_band(r, dt)
     load = -fb + tau_eff - (es.x + es.level + es.swing)
     tau_err, es = errs.step(truth.errors, es, qd, load, band, hh)
     tau_eff = tau_eff - tau_err

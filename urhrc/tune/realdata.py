@@ -42,6 +42,7 @@ from .. import io
 from ..detect import core
 from ..hrc import Measurement, ft_calibration
 from ..model.kinematics import flange_pose
+from ..model.robot import static_band
 from ..model.store import resolve_model
 from .objective import ReplayData, TickWeights, counts_of, tuning_step, term_sums, WEIGHTS
 from .gains import params_from_theta
@@ -65,8 +66,7 @@ def _pushes(arrays, robot, n, rng):
     """``arrays`` with ``n`` planted pushes (spaced over the recording) and their events."""
     t = np.asarray(arrays["t"])
     T = t[-1] - t[0]
-    K = np.asarray(robot.drive_gain)
-    band = 0.5 * K * np.abs(np.asarray(robot.friction.S))          # K S / 2 [N m]
+    band = np.asarray(static_band(robot))                           # K S / 2 [N m]
     events = []
     for k in range(n):
         t0 = t[0] + 0.6 + k * (T - 1.2) / n

@@ -28,6 +28,7 @@ from ..sim.scenarios import HOLD
 from .evaluate import Rows, rows_from_recordings
 from .. import io
 from ..io.events import read_events
+from ..model.robot import static_band
 from ..model.store import resolve_model
 from .realdata import _pushes
 
@@ -144,8 +145,7 @@ def push_strength(rr: RealRows) -> list:
     invisible to any residual that reads the current. ``plant_push`` plants the whole torque into
     the current, so such a push is easier to see in the loss than on the robot.
     """
-    K = np.asarray(rr.robot.drive_gain, float)
-    band = 0.5 * K * np.abs(np.asarray(rr.robot.friction.S, float))
+    band = np.asarray(static_band(rr.robot), float)
     out = []
     for g, evs in zip(rr.groups, rr.events):
         s = np.full(np.shape(g.ev_valid), np.nan)
