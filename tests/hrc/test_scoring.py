@@ -51,6 +51,8 @@ def test_traceable_score_equals_score_events():
         assert per.time_without_event[i] == pytest.approx(s["time_without_event_s"], abs=1e-12)
         assert int(per.false_episodes[i]) == s["false_episodes"]
         assert per.contact_time[i] / per.time[i] == pytest.approx(s["contact_fraction"], abs=1e-12)
+        assert per.event_time[i] == pytest.approx(s["event_time_s"], abs=1e-12)
+        assert per.event_contact_time[i] == pytest.approx(s["event_contact_time_s"], abs=1e-12)
         d = np.array([np.nan if x is None else x for x in s["delays_s"]])
         got = np.asarray(per.delays[i, :len(d)])
         assert np.array_equal(np.isnan(got), np.isnan(d)) and np.allclose(got[~np.isnan(d)], d[~np.isnan(d)])
@@ -63,3 +65,15 @@ def test_traceable_score_equals_score_events():
     assert float(P.delay_median_s) == pytest.approx(pl["delay_median_s"], abs=1e-12)
     assert float(P.delay_p95_s) == pytest.approx(pl["delay_p95_s"], abs=1e-12)
     assert float(P.isolation_accuracy) == pytest.approx(pl["isolation_accuracy"], abs=1e-12)
+    assert 0 < pl["coverage"] < 1 and float(P.coverage) == pytest.approx(pl["coverage"], abs=1e-12)
+
+
+def test_coverage_is_the_flagged_share_of_the_contact():
+    """Analytic: 100 Hz, one push over [1, 2) s flagged over [1.2, 1.45) and [1.6, 1.85) (the flag
+    drops for 0.15 s inside it): coverage 0.5 with one detection (delay 0.2 s); no event: None."""
+    t = np.arange(0.0, 3.0, 0.01)
+    c = ((t >= 1.2 - 1e-9) & (t < 1.45 - 1e-9)) | ((t >= 1.6 - 1e-9) & (t < 1.85 - 1e-9))
+    m = sc.score_events(t, c, np.where(c, 3, 0), [{"t_start": 1.0, "t_end": 2.0}])
+    assert m["detections"] == 1 and m["delays_s"][0] == pytest.approx(0.2)
+    assert m["coverage"] == pytest.approx(0.5, abs=1e-9) and m["event_time_s"] == pytest.approx(1.0, abs=1e-9)
+    assert sc.score_events(t, c, np.where(c, 3, 0), [])["coverage"] is None

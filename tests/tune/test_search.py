@@ -182,6 +182,24 @@ def test_pooled_scores_weights_isolation_by_detections():
     np.testing.assert_allclose(s["false_alarm_time"], [0.01, 0.025])
     np.testing.assert_allclose(s["free_s"], [30.0, 30.0])
     np.testing.assert_array_equal(s["false_episodes"], [1, 2])
+    assert "coverage" not in s                             # parts without the contacts' times: no figure
+    a2 = a._replace(event_time_s=np.array([[2.0], [2.0]]), event_contact_time_s=np.array([[1.0], [0.0]]))
+    b2 = b._replace(event_time_s=np.array([[1.0], [1.0]]), event_contact_time_s=np.array([[1.0], [0.5]]))
+    np.testing.assert_allclose(pooled_scores([a2, b2])["coverage"], [2.0 / 3.0, 0.5 / 3.0])   # pooled over time
+
+
+def test_coverage_floor_is_a_bound():
+    """``min_coverage``: excess 1 - coverage / floor (NaN as 0), in the objective at the limits' weight,
+    and the pick is within it first: 0.6 against a floor of 0.7 with 0 misses loses to 2 misses at 0.8."""
+    m = {"misses": np.array([0, 2, 1]), "delay_median": np.array([0.1, 0.1, 0.1]),
+         "false_alarm_time": np.zeros(3), "coverage": np.array([0.6, 0.8, np.nan])}
+    lim = {"min_coverage": 0.7}
+    ex = S.excesses(m, 0.01, lim)
+    np.testing.assert_allclose(ex["min_coverage"], [1 - 0.6 / 0.7, 1 - 0.8 / 0.7, 1.0])
+    f = S.objective(m, 8, 0.01, lim)
+    np.testing.assert_allclose(f, [0.1 + 10 * (1 - 0.6 / 0.7), 2.1, 1.1 + 10.0])
+    assert S.best_index(f, m, 0.01, lim) == 1
+    np.testing.assert_array_equal(S.within_bounds(m, 0.01, lim), [False, True, False])
 
 
 @pytest.mark.slow

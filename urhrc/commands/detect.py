@@ -144,6 +144,8 @@ def _summary(m) -> str:
         s.append(f"detected {m['detections']}/{m['n_events']} (delays [ms] {', '.join(d)})")
         if m["isolation_accuracy"] is not None:
             s.append(f"isolation {m['isolation_accuracy']:.2f}")
+        if m.get("coverage") is not None:
+            s.append(f"flag held {100 * m['coverage']:.0f} % of the contacts' time")
     s.append(f"false-alarm time {100 * m['false_alarm_fraction']:.1f} % of {m['time_without_event_s']:.1f} s "
              f"without an event ({m['false_episodes']} false episode(s))")
     return "; ".join(s)

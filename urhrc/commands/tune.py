@@ -195,6 +195,10 @@ def main_tune(argv=None) -> int:
                    help="--method search: false episodes allowed on the loss's rows (summed over them): 'base' "
                         "(default: no more than the --base gains have there), a rate per contact-free minute, or "
                         "'none' (not constrained)")
+    p.add_argument("--min-coverage", type=_coverage, default=None, metavar="FRACTION",
+                   help="--method search: the share of the loss's contact time the flag must hold (pooled "
+                        "coverage, as urhrc detect reports it): 'base' (at least the --base gains' there), a "
+                        "fraction in (0, 1], or 'none' (default: not constrained)")
     p.add_argument("--isolation", default="paper", choices=["paper", "none"],
                    help="--method search: paper (default): isolation accuracy on the loss's planted pushes >= the "
                         "paper gains' on the same rows; none: not constrained")
@@ -278,6 +282,19 @@ def _episodes(text):
     return v
 
 
+def _coverage(text):
+    """``--min-coverage``: a fraction in (0, 1], 'base' or 'none'."""
+    if str(text).lower() in ("none", "base"):
+        return None if str(text).lower() == "none" else "base"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], 'base' or 'none', got {text!r}") from None
+    if not 0 < v <= 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], 'base' or 'none', got {text!r}")
+    return v
+
+
 def _tune_search(a, rep) -> int:
     """``--method search``: :func:`urhrc.tune.workflow.tune_gains`, then print, write and check."""
     with rep.stage("starting JAX"):
@@ -294,6 +311,7 @@ def _tune_search(a, rep) -> int:
         base = load_gains(base_path) if base_path else paper_gains()
         opts = TuneOptions(max_false=a.max_false, sensitivity=a.sensitivity, generations=a.generations,
                            popsize=a.popsize, seed=a.seed, pushes=a.real_pushes, max_episodes=a.max_episodes,
+                           min_coverage=a.min_coverage,
                            isolation=None if a.isolation == "none" else a.isolation, resync=a.resync or 5,
                            polish=a.polish, kr_scales=a.kr_scales, draws=a.plant_draws, miss_weight=a.miss_weight,
                            restarts=a.restarts, constraints=a.constraints)
@@ -352,7 +370,7 @@ def _tune_search(a, rep) -> int:
                   f"candidates" + (f" in each of {a.restarts} restarts (seeds {a.seed}-{a.seed + a.restarts - 1})"
                                    if a.restarts > 1 else "") + f", exact scores of the hard detector, {a.constraints} constraints; false-alarm time <= {bar:g}, "
                   f"false episodes "
-                  f"{a.max_episodes}, isolation {a.isolation}, polishing {a.polish if use_sim else None}"
+                  f"{a.max_episodes}, isolation {a.isolation}, coverage {a.min_coverage}, polishing {a.polish if use_sim else None}"
                   + (f", {a.plant_draws} draw(s) of {a.real_pushes} pushes per rest recording, misses weighted by "
                      f"{a.miss_weight}" if a.real else "") + f") on {seen}, "
                   f"started from {os.path.relpath(base_path) if base_path else 'the paper gains'}; labelled recordings "
@@ -364,7 +382,8 @@ def _tune_search(a, rep) -> int:
     L = g["metrics"]["loss"]
     print(f"\npick: {L['misses']:.0f} missed of {res.search.n_events}, median delay {1e3 * L['delay_median']:.0f} ms, "
           f"worst recording {100 * L['false_alarm_time']:.2f} %, pooled {100 * L['pooled_false_alarm_time']:.2f} %, "
-          f"{L['false_episodes']:.3g} false episode(s), isolation {L['isolation_accuracy']:.3f}")
+          f"{L['false_episodes']:.3g} false episode(s), isolation {L['isolation_accuracy']:.3f}"
+          + (f", coverage {L['coverage']:.3f}" if L.get("coverage") is not None else ""))
     if "miss_cost" in L:
         print(f"      weighted misses {L['miss_cost']:.3f}, median delay over the {L['strong_events']:.0f} pushes beyond "
               f"the friction band {1e3 * L['delay_strong']:.0f} ms")

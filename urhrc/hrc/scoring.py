@@ -14,7 +14,9 @@ not seen it). **False-alarm time** is the time with the flag on outside every ev
 fraction of the time outside every event (each row stands for the interval to the next row; the
 last row for the median interval). **False episodes**: episodes that overlap no event.
 **Isolation accuracy**: among detected events with a labelled link, the fraction whose episode
-link equals the label. Pooled over recordings: counts and times summed, delays concatenated
+link equals the label. **Coverage**: the flagged time inside the events as a fraction of the
+time inside them (a flag that drops and returns within a push, or comes late, covers less of
+it; the admittance of eq. (5) acts only while the flag holds). Pooled over recordings: counts and times summed, delays concatenated
 (median and 95th percentile, numpy's linear interpolation).
 
 Two implementations of the same definitions:
@@ -47,6 +49,7 @@ class RowScore(NamedTuple):
       iso_hit, iso_checked: () int32 isolation hits among detected events with a labelled link.
       false_alarm_time: () [s] flagged time outside every event. time_without_event: () [s].
       false_episodes: () int32. contact_time: () [s] flagged time. time: () [s] the row's time.
+      event_time: () [s] time inside the events. event_contact_time: () [s] flagged time inside them.
     """
 
     n_events: Any
@@ -60,6 +63,8 @@ class RowScore(NamedTuple):
     false_episodes: Any
     contact_time: Any
     time: Any
+    event_time: Any = None
+    event_contact_time: Any = None
 
 
 def row_weights(t, mask):
@@ -130,7 +135,9 @@ def score_row(t, mask, contact, link, ev_start, ev_end, ev_link, ev_valid, pre: 
                     false_alarm_time=jnp.sum(jnp.where(c & ~inside, w, 0.0)),
                     time_without_event=jnp.sum(jnp.where(~inside, w, 0.0)),
                     false_episodes=jnp.sum(onset & ~overl).astype(jnp.int32),
-                    contact_time=jnp.sum(jnp.where(c, w, 0.0)), time=jnp.sum(w))
+                    contact_time=jnp.sum(jnp.where(c, w, 0.0)), time=jnp.sum(w),
+                    event_time=jnp.sum(jnp.where(inside, w, 0.0)),
+                    event_contact_time=jnp.sum(jnp.where(c & inside, w, 0.0)))
 
 
 class Pooled(NamedTuple):
@@ -141,6 +148,8 @@ class Pooled(NamedTuple):
       delay_p95_s: [s] NaN without detections. false_alarm_fraction: (0 without event-free time).
       false_alarm_time_s, time_without_event_s: [s]. false_episodes: int32.
       isolation_accuracy: NaN when no detected event has a labelled link. isolation_checked: int32.
+      coverage: flagged time inside the events / time inside them (NaN without events): how much of
+        a contact the flag holds (the admittance of eq. (5) acts only while it does).
     """
 
     n_events: Any
@@ -154,6 +163,7 @@ class Pooled(NamedTuple):
     false_episodes: Any
     isolation_accuracy: Any
     isolation_checked: Any
+    coverage: Any = None
 
 
 def pool(s: RowScore) -> Pooled:
@@ -166,12 +176,14 @@ def pool(s: RowScore) -> Pooled:
     chk = jnp.sum(s.iso_checked, -1)
     hit = jnp.sum(s.iso_hit, -1)
     nan = jnp.asarray(jnp.nan, fa.dtype)
+    evt, evc = jnp.sum(s.event_time, -1), jnp.sum(s.event_contact_time, -1)
     return Pooled(n_events=n_ev, detections=det, detection_rate=jnp.where(n_ev > 0, det / jnp.maximum(n_ev, 1), nan),
                   delay_median_s=jnp.nanmedian(d, -1), delay_p95_s=jnp.nanpercentile(d, 95.0, axis=-1),
                   false_alarm_fraction=jnp.where(free > 0, fa / jnp.where(free > 0, free, 1.0), 0.0),
                   false_alarm_time_s=fa, time_without_event_s=free,
                   false_episodes=jnp.sum(s.false_episodes, -1).astype(jnp.int32),
-                  isolation_accuracy=jnp.where(chk > 0, hit / jnp.maximum(chk, 1), nan), isolation_checked=chk)
+                  isolation_accuracy=jnp.where(chk > 0, hit / jnp.maximum(chk, 1), nan), isolation_checked=chk,
+                  coverage=jnp.where(evt > 0, evc / jnp.where(evt > 0, evt, 1.0), nan))
 
 
 # ------------------------------------------------------------------ numpy: lists of episodes and events
@@ -220,7 +232,9 @@ def score_events(t, contact, link, events: list[dict], pre: float = PRE) -> dict
       ``delays_s`` (per event, None if missed), ``delay_max_s``, ``delay_median_s``, ``delay_p95_s``,
       ``false_alarm_time_s``, ``time_without_event_s``, ``false_alarm_fraction``,
       ``false_episodes`` (episodes that overlap no event), ``isolation_accuracy`` (None if no
-      detected event has a link), ``isolated_links``, ``contact_fraction``.
+      detected event has a link), ``isolated_links``, ``contact_fraction``, ``coverage`` (flagged
+      time inside the events / time inside them; None without events) with ``event_time_s`` and
+      ``event_contact_time_s``.
     """
     t = np.asarray(t, float)
     c = np.asarray(contact, bool)
@@ -260,6 +274,8 @@ def score_events(t, contact, link, events: list[dict], pre: float = PRE) -> dict
         "isolation_checked": len(hits),
         "isolated_links": links_found,
         "contact_fraction": float(np.sum(w[c]) / np.sum(w)) if np.sum(w) > 0 else 0.0,
+        "coverage": float(np.sum(w[c & inside]) / np.sum(w[inside])) if np.sum(w[inside]) > 0 else None,
+        "event_time_s": float(np.sum(w[inside])), "event_contact_time_s": float(np.sum(w[c & inside])),
     }
 
 
@@ -273,6 +289,8 @@ def pooled(results: list[dict]) -> dict:
     fa = sum(r["false_alarm_time_s"] for r in results)
     n_iso = sum(r["isolation_checked"] for r in results)
     ok_iso = sum(r["isolation_accuracy"] * r["isolation_checked"] for r in results if r["isolation_checked"])
+    evt = sum(r.get("event_time_s", 0.0) for r in results)
+    evc = sum(r.get("event_contact_time_s", 0.0) for r in results)
     return {
         "n_events": n_ev, "detections": dets, "misses": n_ev - dets,
         "detection_rate": dets / n_ev if n_ev else None, "delays_s": delays,
@@ -282,6 +300,7 @@ def pooled(results: list[dict]) -> dict:
         "false_alarm_fraction": fa / free if free > 0 else 0.0,
         "false_episodes": sum(r["false_episodes"] for r in results),
         "isolation_accuracy": ok_iso / n_iso if n_iso else None, "isolation_checked": n_iso,
+        "coverage": evc / evt if evt > 0 else None, "event_time_s": evt, "event_contact_time_s": evc,
     }
 
 

@@ -95,6 +95,9 @@ class Metrics(NamedTuple):
       event_links: (P, R, E) int32 the isolated link of the episode that detected each event (0:
         missed or padding; compare with ``rows.ev_link`` for isolation per link).
       row_false_episodes: (P, R) int32 false episodes per row.
+      coverage: (P,) flagged time inside the events / time inside them (NaN without events).
+      event_time_s, event_contact_time_s: (P, R) [s] per row: time inside the events, flagged time
+        inside them.
     """
 
     detection_rate: Any
@@ -113,6 +116,9 @@ class Metrics(NamedTuple):
     delays_s: Any
     event_links: Any = None
     row_false_episodes: Any = None
+    coverage: Any = None
+    event_time_s: Any = None
+    event_contact_time_s: Any = None
 
 
 def stack_gains(gains_list, n: int = 6):
@@ -337,7 +343,9 @@ def evaluator(model, rate: float, base: dict | None = None, *, pre: float = PRE,
                        polish_speed_rms_mm_s=rms, polish_speed_max_mm_s=vmax, reorient_deg_per_s=reo,
                        detections=pooled.detections, n_events=pooled.n_events,
                        false_alarm_time_s=per.false_alarm_time, time_without_event_s=per.time_without_event,
-                       delays_s=per.delays, event_links=per.links, row_false_episodes=per.false_episodes)
+                       delays_s=per.delays, event_links=per.links, row_false_episodes=per.false_episodes,
+                       coverage=pooled.coverage, event_time_s=per.event_time,
+                       event_contact_time_s=per.event_contact_time)
 
     return jax.jit(run)
 

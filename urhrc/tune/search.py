@@ -149,7 +149,8 @@ def excesses(m: dict, max_false: float, limits: dict | None = None) -> dict:
     """The relative excess over each bound that ``m`` has a metric for: name -> (P,), > 0 where the
     bound is broken: ``false_alarm_time`` ``FA / max_false - 1``; of ``limits`` (:func:`objective`)
     ``max_episodes`` ``(episodes + 1) / (max_episodes + 1) - 1``, ``min_isolation``
-    ``1 - isolation / min_isolation`` (NaN isolation counts as 0) and ``max_polish``
+    ``1 - isolation / min_isolation`` (NaN isolation counts as 0), ``min_coverage``
+    ``1 - coverage / min_coverage`` (NaN counts as 0) and ``max_polish``
     ``polish / max_polish - 1`` (NaN polishing counts as 0)."""
     lim = limits or {}
     out = {"false_alarm_time": np.asarray(m["false_alarm_time"], float) / max_false - 1.0}
@@ -159,6 +160,9 @@ def excesses(m: dict, max_false: float, limits: dict | None = None) -> dict:
     if lim.get("min_isolation") and "isolation_accuracy" in m:
         iso = np.nan_to_num(np.asarray(m["isolation_accuracy"], float), nan=0.0)
         out["min_isolation"] = 1.0 - iso / float(lim["min_isolation"])
+    if lim.get("min_coverage") and "coverage" in m:
+        cov = np.nan_to_num(np.asarray(m["coverage"], float), nan=0.0)
+        out["min_coverage"] = 1.0 - cov / float(lim["min_coverage"])
     if lim.get("max_polish") and "polish" in m:
         pol = np.nan_to_num(np.asarray(m["polish"], float), nan=0.0)
         out["max_polish"] = pol / float(lim["max_polish"]) - 1.0
@@ -202,6 +206,8 @@ def objective(m: dict, n_events: int, max_false: float, limits: dict | None = No
       this count: ``10 relu((episodes + 1) / (max_episodes + 1) - 1)``;
     * ``min_isolation``: ``m["isolation_accuracy"]`` >= this (NaN: nothing isolated, counts as 0):
       ``10 relu(1 - isolation / min_isolation)``;
+    * ``min_coverage``: ``m["coverage"]`` >= this (the flagged share of the contacts' time; NaN
+      counts as 0): ``10 relu(1 - coverage / min_coverage)``;
     * ``max_polish``: ``m["polish"]`` <= this: ``10 relu(polish / max_polish - 1)``.
     """
     misses = np.asarray(m["miss_cost"] if "miss_cost" in m else m["misses"], float)
@@ -224,7 +230,7 @@ class SearchOptions:
       seed: of the search. strategy: an evosax algorithm name (``CMA_ES``, ``Sep_CMA_ES``, ...).
       x0: start point (d,) in the unit cube (default the middle).
       limits: further constraints of :func:`objective` (``max_episodes``, ``min_isolation``,
-        ``max_polish``; None: only the false-alarm time).
+        ``min_coverage``, ``max_polish``; None: only the false-alarm time).
       constraints: what CMA-ES is told; the pick is :func:`best_index` either way. ``"soft"``
         (default): :func:`objective`, its penalties per relative excess; ``"hard"``: plus
         ``n_events + 2`` where any bound is broken, so every candidate within the bounds ranks

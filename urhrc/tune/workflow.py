@@ -11,7 +11,8 @@ thresholds and the detector's rest and motion terms on the exact scores of the h
 
 Besides the false-alarm bar, the pick holds the false episodes on the loss's rows to at most the
 start gains' (``max_episodes="base"``) and the isolation accuracy on its planted pushes to at
-least the paper gains' (``isolation="paper"``), both scored by the same program.
+least the paper gains' (``isolation="paper"``), both scored by the same program; optionally
+(``min_coverage``) the share of the pushes' time the flag holds to at least the start gains'.
 
 and, with ``sim`` (:class:`SimLoss`; item 3 (a)), simulated contact scenarios: a closed-loop
 rollout (:func:`urhrc.tune.objective.closed_loop`; MuJoCo C on a CPU, MJX on a GPU) of the
@@ -70,6 +71,10 @@ class TuneOptions:
         more than the start gains have there), a number (per contact-free minute), or None (not
         constrained). isolation: ``"paper"``: isolation accuracy on the loss's
         planted pushes >= the paper gains' on the same rows (None: not constrained).
+      min_coverage: the flagged share of the loss's contact time (:mod:`urhrc.hrc.scoring`'s
+        coverage, pooled over its rows): ``"base"`` (at least the start gains' on the same rows),
+        a fraction, or None (default: not constrained). A flag that drops and returns within a
+        push, or blips, covers little of it.
       draws: copies of each rest recording in the loss, each with its own planted pushes
         (:func:`urhrc.tune.rows.real_rows`); the copies of a recording count as one recording
         for the false-alarm time and the false episodes (:func:`pooled_scores`).
@@ -102,6 +107,7 @@ class TuneOptions:
     plant_seed: int = 0
     max_episodes: Any = "base"
     isolation: str | None = "paper"
+    min_coverage: Any = None
     draws: int = 1
     miss_weight: str = "count"
     restarts: int = 1
@@ -161,7 +167,7 @@ def pooled_scores(parts: list, sources: list | None = None, strength: list | Non
     """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
     several row groups (same candidates): misses, median / p95 delay [s] over every event,
     ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes,
-    isolation, and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the groups; NaN
+    isolation, ``coverage`` (flagged time inside every event / time inside them, pooled), and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the groups; NaN
     where none has polishing ticks).
 
     ``pooled``: per part, True where its rows count as one recording for the false-alarm time
@@ -229,6 +235,10 @@ def pooled_scores(parts: list, sources: list | None = None, strength: list | Non
     out = {"misses": n_ev - det, "delay_median": med, "delay_p95": p95, "false_alarm_time": worst,
            "pooled_false_alarm_time": fa.sum(-1) / np.maximum(free.sum(-1), 1e-12),
            "false_episodes": episodes, "isolation_accuracy": iso, "polish": pol, "free_s": free.sum(-1)}
+    if all(getattr(m, "event_time_s", None) is not None for m in parts):
+        evt = sum(np.asarray(m.event_time_s, float).sum(-1) for m in parts)
+        evc = sum(np.asarray(m.event_contact_time_s, float).sum(-1) for m in parts)
+        out["coverage"] = np.where(evt > 0, evc / np.maximum(evt, 1e-12), np.nan)
     if strength is not None:
         st = np.concatenate([np.asarray(x, float).reshape(-1) for x in strength])
         if st.shape[-1] != delays.shape[-1]:
@@ -434,6 +444,11 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
             limits["max_episodes"] = start["false_episodes"]
         elif opts.max_episodes is not None:
             limits["max_episodes"] = float(opts.max_episodes) * paper["free_s"] / 60.0
+        if opts.min_coverage == "base":
+            if np.isfinite(start.get("coverage", np.nan)) and start["coverage"] > 0:
+                limits["min_coverage"] = start["coverage"]
+        elif opts.min_coverage is not None:
+            limits["min_coverage"] = float(opts.min_coverage)
 
     extra = {}
 
@@ -470,7 +485,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
         need = opts.isolation == "paper" or opts.max_episodes is not None
         apply_limits(paper_now() if need else None,
                      {k: float(np.asarray(v)[0]) for k, v in evaluate(np.repeat(x0[None], opts.popsize, 0)).items()}
-                     if opts.max_episodes == "base" else None)
+                     if "base" in (opts.max_episodes, opts.min_coverage) else None)
 
     def resync(xm):
         rollout(xm, "the CMA-ES mean")       # the next evaluation renews the bounds on its rows
@@ -571,6 +586,7 @@ def tune_gains(opts: TuneOptions, doc: dict | None, base: dict, progress: Callab
                                    "restarts": int(opts.restarts), "constraints": opts.constraints,
                                    "restart_pick_objective": [float(r.f[r.best]) for r in runs],
                                    "max_false": bar, "max_episodes_per_min": opts.max_episodes,
+                                   "min_coverage": opts.min_coverage,
                                    "isolation": opts.isolation, "draws": opts.draws, "miss_weight": opts.miss_weight,
                                    "polish": opts.polish if sim is not None else None,
                                    "limits": dict(limits), "paper_on_loss": paper,
