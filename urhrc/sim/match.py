@@ -54,7 +54,7 @@ def push_events(arrays: dict, robot, n: int, rng) -> list[dict]:
 
 
 def replay(plant, recordings: list[dict], pushes: list[list[dict]] | None = None, *, dt: float = 0.002,
-           decimation: int = 5, kp: float = 5.0, seed: int = 0, backend: str = "mujoco",
+           decimation: int = 5, kp: float = 0.0, seed: int = 0, backend: str = "mujoco",
            max_contacts: int = 3, smooth_hz: float | None = 3.0) -> list[dict]:
     """The plant tracking recorded trajectories, one batch row per recording.
 
@@ -66,6 +66,12 @@ def replay(plant, recordings: list[dict], pushes: list[list[dict]] | None = None
         ``link`` with the raised-cosine profile, the direction fixed in the link frame of the start
         pose), or None.
       kp: position gain [1/s] of the tracker ``qd_cmd = (q_k+1 - q_k) / T + kp (q_k - q_meas)``.
+        Default 0: the plant's servo tracks the (smoothed) recorded trajectory as the UR's own
+        position controller tracks its program. A gain on the *measured* position feeds the
+        encoders' noise into the command: at 5 1/s the simulated arm at rest jittered at 1-3e-4
+        rad/s RMS per joint, its largest joint speed over 0.5 mrad/s on 10-20 % of the rest ticks
+        (the real UR10e reports 0 there, 1e-4 rad/s steps), which a detector's motion memory
+        (``v_rest``) reads as motion (2026-12-22, docs/tuning.md).
       smooth_hz: the recorded ``q`` is low-passed at this frequency first (4th-order Butterworth,
         zero phase; None: as recorded). The recorded positions carry the encoders' noise
         (2-5e-5 rad): differenced at 100 Hz that is a 3-7 mrad/s command, above the 5 mrad/s at
