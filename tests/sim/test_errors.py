@@ -111,17 +111,21 @@ def matched_pair(x64):
 
 
 @pytest.mark.slow          # two MuJoCo C rollouts with and without the processes (~17 s of CPU)
-def test_the_motor_carries_the_process_torque(matched_pair):
-    """Holding a pose, the motor holds the processes' torque: K (i_with - i_without) = -tau_err
-    (tau_err = -tau_effects of the plant's state here: the matched truth has no other effect; the
-    joint feels +tau_err, so the residual sees +tau_err) within 10 % RMS (measured 7.5 %: the faster
-    part accelerates the arm), and it is not small."""
+def test_the_motor_carries_the_process_torque_and_friction_holds_it(matched_pair):
+    """Holding a pose, static friction holds the processes' torque (within the band K S / 2): the
+    motor current carries it, K (i_with - i_without) is not small (RMS > 0.5 N m on some joint,
+    its held level and wander), while the joints do not move (positions within 1e-6 rad and speeds within 1e-5
+    rad/s of the run without them: a real arm at rest reports qd = 0) and nothing of it acts on
+    the joints (the plant's physical effect torque is 0)."""
     truth, _, on, off = matched_pair
     K = np.asarray(truth.robot.drive_gain)
     d = K * (np.asarray(on.state.current) - np.asarray(off.state.current))[0, 20:]
-    tau_err = -np.asarray(on.state.tau_effects)[0, 20:]
-    assert np.sqrt(np.mean(tau_err ** 2)) > 0.5
-    assert np.sqrt(np.mean((d + tau_err) ** 2)) < 0.1 * np.sqrt(np.mean(tau_err ** 2))
+    assert np.sqrt(np.mean(d ** 2, 0)).max() > 0.5            # joint 1's held level and wander
+    band = 0.5 * K * np.abs(np.asarray(truth.robot.friction.S))
+    assert np.all(np.abs(d) <= band + 1e-9)
+    np.testing.assert_allclose(np.asarray(on.state.q), np.asarray(off.state.q), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(on.state.qd), np.asarray(off.state.qd), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(on.state.tau_effects)[0, 20:], 0.0, atol=1e-12)
 
 
 # MJX = MuJoCo C with the processes present: tests/sim/test_plant.py::test_mjx_matches_mujoco_c

@@ -5,10 +5,13 @@ A rigid-body model with eq. (23) friction leaves a real UR10e's residual far fro
 sits anywhere within its band and wanders; after a stop or a released push it settles at a new
 level; in motion the model's error grows with speed. :class:`ModelErrors` describes four
 processes per joint, and :func:`step` advances them once per physics step. The plant
-(:mod:`urhrc.sim.plant`) applies their sum as a joint torque ``tau_err`` that no model has
-(``qfrc_applied += tau_err``, like an external torque: the servo holds it, the motor current
-carries ``-tau_err``, and the residual sees ``+tau_err``). Sensor noise stays in
-:class:`~urhrc.sim.truth.Sensors`.
+(:mod:`urhrc.sim.plant`, :func:`urhrc.sim.physics.servo`) applies their sum ``tau_err``, a torque
+that no model has: the motor current carries ``-tau_err`` and the residual sees ``+tau_err``. In
+motion it acts on the joint (``qfrc_applied += tau_err``, like an external torque the servo
+holds); at rest static friction holds it within the band ``K S / 2`` and only the current carries
+it, so the joint does not move (a real arm at rest reports qd = 0; as a torque on the joint it made
+the simulated arm creep at 1-3e-4 rad/s, which a detector's motion memory read as motion). Sensor
+noise stays in :class:`~urhrc.sim.truth.Sensors`.
 
 Per joint ``j`` and physics step ``h`` (``v = max_j |qd_j|``, the arm is *moving* when
 ``v > v_rest``; ``age``: time since the arm last stopped):

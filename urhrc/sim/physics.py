@@ -166,10 +166,16 @@ def servo(truth: Truth, q, qd, M, bias, qacc_prev, t, v_ref, a_ref, q_ref_prev, 
     # the model-error processes: a torque on the joints no model knows; the load the servo holds
     # (an external torque's estimate, for the release) from its feedback, quasi-statically
     band = static_band(r, dt)
-    load = -fb + tau_eff - (es.x + es.level + es.swing)
+    held0 = jnp.where(es.moving, 0.0, jnp.clip(es.x + es.level + es.swing, -band, band))
+    load = -fb + tau_eff - (es.x + es.level + es.swing - held0)
     tau_err, es = errs.step(truth.errors, es, qd, load, band, hh)
-    tau_eff = tau_eff - tau_err
-    return tau_m, -tau_f - tau_eff, tau_m / K, tau_f, tau_eff, ref, (state, es)
+    # at rest static friction holds the processes' torque within its band: the motor current carries
+    # it and the joint does not move (a real arm at rest reports qd = 0; as a torque on the joint it
+    # made the simulated arm creep, which a detector's motion memory reads as motion). In motion, and
+    # beyond the band, it acts on the joint and the servo holds it.
+    held = jnp.where(es.moving, 0.0, jnp.clip(tau_err, -band, band))
+    tau_eff = tau_eff - (tau_err - held)
+    return tau_m, -tau_f - tau_eff, (tau_m - held) / K, tau_f, tau_eff, ref, (state, es)
 
 
 def applied_wrenches(load: Load, kin: Kin):
