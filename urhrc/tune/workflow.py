@@ -167,8 +167,9 @@ def pooled_scores(parts: list, sources: list | None = None, strength: list | Non
     """The search's scores (name -> (P,) numpy) from the :class:`~urhrc.tune.evaluate.Metrics` of
     several row groups (same candidates): misses, median / p95 delay [s] over every event,
     ``false_alarm_time`` the worst recording's fraction, ``pooled_false_alarm_time``, false episodes,
-    isolation, ``coverage`` (flagged time inside every event / time inside them, pooled), and ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the groups; NaN
-    where none has polishing ticks).
+    isolation, ``coverage`` (flagged time inside every event / time inside them, pooled), and
+    ``polish`` (the largest finite ``polish_speed_rms_mm_s`` of the groups; NaN where none has
+    polishing ticks).
 
     ``pooled``: per part, True where its rows count as one recording for the false-alarm time
     (simulated rows: their flagged time over their time without an event); its false episodes are
