@@ -63,8 +63,8 @@ class RowScore(NamedTuple):
     false_episodes: Any
     contact_time: Any
     time: Any
-    event_time: Any = None
-    event_contact_time: Any = None
+    event_time: Any
+    event_contact_time: Any
 
 
 def row_weights(t, mask):
@@ -163,7 +163,7 @@ class Pooled(NamedTuple):
     false_episodes: Any
     isolation_accuracy: Any
     isolation_checked: Any
-    coverage: Any = None
+    coverage: Any
 
 
 def pool(s: RowScore) -> Pooled:
@@ -289,8 +289,8 @@ def pooled(results: list[dict]) -> dict:
     fa = sum(r["false_alarm_time_s"] for r in results)
     n_iso = sum(r["isolation_checked"] for r in results)
     ok_iso = sum(r["isolation_accuracy"] * r["isolation_checked"] for r in results if r["isolation_checked"])
-    evt = sum(r.get("event_time_s", 0.0) for r in results)
-    evc = sum(r.get("event_contact_time_s", 0.0) for r in results)
+    evt = sum(r["event_time_s"] for r in results)
+    evc = sum(r["event_contact_time_s"] for r in results)
     return {
         "n_events": n_ev, "detections": dets, "misses": n_ev - dets,
         "detection_rate": dets / n_ev if n_ev else None, "delays_s": delays,
